@@ -1,0 +1,252 @@
+"""Sled displacement from a joint's 3-D track.
+
+Two estimators:
+
+* :func:`plane_displacement` - the reference paper's (Kim et al. 2018, sec. III-C): PCA of
+  the hip point cloud, projection onto the plane of the 2nd and 3rd principal components
+  (the 1st being the depth-error direction), Euclidean distance from the first position.
+* :func:`rail_displacement` - the project's: the sled runs on a straight rail, so the hip
+  moves on a line. The line is fitted as a total-least-squares line in coordinates
+  whitened by the stereo rig's information matrix (where triangulation noise is
+  isotropic, so the fit is the maximum-likelihood line), and each frame's position on it
+  is solved from the raw image observations by Gauss-Newton with Tukey-biweight
+  reweighting (Hampel et al., *Robust Statistics*, 1986). One coordinate per frame is
+  observed by every view, so depth error no longer enters, single-view frames still
+  count, and mis-detections are voted down by the other views.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .calibration import Camera
+from .geometry import triangulate_dlt
+
+
+def plane_displacement(points: np.ndarray) -> np.ndarray:
+    """The paper's displacement: distance from the start within the PCA plane.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        3-D joint positions; ``nan`` rows (frames without a stereo pair) are skipped.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Euclidean distance of each projected point from the first valid projected point;
+        ``nan`` where the input is ``nan``.
+    """
+    points = np.asarray(points, dtype=float)
+    ok = np.all(np.isfinite(points), axis=1)
+    out = np.full(points.shape[0], np.nan)
+    if ok.sum() < 3:
+        return out
+    cloud = points[ok]
+    centred = cloud - cloud.mean(axis=0)
+    _, _, vh = np.linalg.svd(centred, full_matrices=False)
+    first = vh[0]
+    projected = cloud - np.outer(centred @ first, first)
+    out[ok] = np.linalg.norm(projected - projected[0], axis=1)
+    return out
+
+
+@dataclass(frozen=True)
+class RailFit:
+    """A joint's track reduced to a position on a straight line.
+
+    Attributes
+    ----------
+    position : ndarray, shape (n,)
+        Signed position along ``direction`` (metres), ``nan`` for frames without any inlier view.
+    information : ndarray, shape (n,)
+        Fisher information of each position (1 / variance, in 1/m^2 per px^-2): the smoother's weights.
+    origin, direction : ndarray, shape (3,)
+        The fitted line (world frame); ``direction`` has unit length and points the way the legs extend.
+    inliers : ndarray of bool, shape (n_views, n)
+        Observations kept by the robust reweighting.
+    residual_px : ndarray, shape (n_views, n)
+        Reprojection residual of each observation on the fitted line, in pixels.
+    """
+
+    position: np.ndarray
+    information: np.ndarray
+    origin: np.ndarray
+    direction: np.ndarray
+    inliers: np.ndarray
+    residual_px: np.ndarray
+
+
+def _information_root(cameras: list[Camera], point: np.ndarray) -> np.ndarray:
+    """Cholesky factor ``L`` of the rig's Fisher information at ``point`` (pixel units)."""
+    info = np.zeros((3, 3))
+    for cam in cameras:
+        xc = cam.rotation @ point + cam.translation
+        jac = np.array([[1.0, 0.0, -xc[0] / xc[2]], [0.0, 1.0, -xc[1] / xc[2]]]) @ cam.rotation / xc[2]
+        jac = jac * np.array([[cam.matrix[0, 0]], [cam.matrix[1, 1]]])
+        info += jac.T @ jac
+    return np.linalg.cholesky(info)
+
+
+def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Line through whitened points by PCA, twice trimming points beyond 3.5 robust sigmas.
+
+    In whitened coordinates the off-line distance of a good point is Rayleigh distributed
+    (two isotropic Gaussian components), whose median is 1.1774 sigma.
+    """
+    keep = np.ones(len(whitened), dtype=bool)
+    for _ in range(3):
+        centre = whitened[keep].mean(axis=0)
+        _, _, vh = np.linalg.svd(whitened[keep] - centre, full_matrices=False)
+        axis = vh[0]
+        offset = whitened - centre
+        distance = np.linalg.norm(offset - np.outer(offset @ axis, axis), axis=1)
+        sigma = np.median(distance[keep]) / 1.1774 + 1e-12
+        keep = distance < 3.5 * sigma
+    return centre, axis
+
+
+def _tukey(residual: np.ndarray, scale: float) -> np.ndarray:
+    u = residual / (4.685 * scale)
+    return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+
+
+def _stereo_points(cameras: list[Camera], normalised: np.ndarray, confidence: np.ndarray) -> np.ndarray:
+    """Weighted DLT of every frame seen by two views (``nan`` rows elsewhere)."""
+    valid = np.all(np.isfinite(normalised), axis=2) & (confidence > 0)
+    return triangulate_dlt(np.stack([c.extrinsic for c in cameras]), normalised, np.where(valid, confidence, 0.0))
+
+
+def fit_rail_direction(cameras: list[Camera], tracks: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The rail's 3-D direction pooled over many trials filmed by one calibrated rig.
+
+    A single 35-s trial cannot resolve how far the rail runs towards the camera (one pixel
+    of disparity is about 0.2 m of depth at 4 m with a 12-cm baseline), but every trial on
+    the same machine and camera shares the direction. Each trial's cloud is centred on its
+    own robust centre in whitened coordinates (the patient's position differs), the
+    centred clouds are stacked, and one robust total-least-squares line is fitted.
+
+    Parameters
+    ----------
+    cameras : list of Camera
+    tracks : list of (normalised, confidence)
+        Per trial, arrays as for :func:`rail_displacement`.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Unit direction (its sign is arbitrary; each trial orients it to extension).
+    """
+    clouds = [_stereo_points(cameras, n, c) for n, c in tracks]
+    clouds = [p[np.all(np.isfinite(p), axis=1)] for p in clouds]
+    clouds = [p for p in clouds if len(p) >= 3]
+    if not clouds:
+        raise ValueError("no trial has 3 frames seen by two views")
+    root = _information_root(cameras, np.median(np.concatenate(clouds), axis=0))
+    stacked = []
+    for cloud in clouds:
+        whitened = cloud @ root
+        centre, _ = _robust_line(whitened)
+        stacked.append(whitened - centre)
+    _, axis = _robust_line(np.concatenate(stacked))
+    direction = np.linalg.solve(root.T, axis)
+    return direction / np.linalg.norm(direction)
+
+
+def _line_through(
+    cameras: list[Camera], world: np.ndarray, direction: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Origin and direction of the trial's rail line."""
+    if direction is None:
+        # No pooled direction: take the line in the plane square to the mean viewing ray
+        # (the camera is mounted beside the machine), as the depth slope is unresolvable.
+        mean_centre = np.mean([c.centre for c in cameras], axis=0)
+        ray = np.median(world, axis=0) - mean_centre
+        ray /= np.linalg.norm(ray)
+        flat = world - np.outer((world - np.median(world, axis=0)) @ ray, ray)
+        centre, axis = _robust_line(flat)
+        direction = axis - (axis @ ray) * ray
+        return centre, direction / np.linalg.norm(direction)
+    root = _information_root(cameras, np.median(world, axis=0))
+    centre, _ = _robust_line(world @ root)
+    return np.linalg.solve(root.T, centre), np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+
+
+def rail_displacement(
+    cameras: list[Camera],
+    normalised: np.ndarray,
+    confidence: np.ndarray,
+    *,
+    direction: np.ndarray | None = None,
+    iterations: int = 6,
+    min_scale_px: float = 0.5,
+) -> RailFit:
+    """Fit the rail line and each frame's position on it from raw observations.
+
+    Parameters
+    ----------
+    cameras : list of Camera
+        The calibrated views, in the order of ``normalised``.
+    normalised : ndarray, shape (n_views, n, 2)
+        Undistorted normalised image coordinates of the joint; ``nan`` where missing.
+    confidence : ndarray, shape (n_views, n)
+        Detector confidence in [0, 1], the observations' prior weights.
+    direction : ndarray, shape (3,), optional
+        The rail's direction from :func:`fit_rail_direction` (a machine's stored
+        ``rail_direction``); without it the line is taken square to the viewing ray.
+    iterations : int
+        Gauss-Newton / reweighting rounds.
+    min_scale_px : float
+        Floor of the robust residual scale, so that near-perfect data does not reject
+        good observations.
+
+    Returns
+    -------
+    RailFit
+
+    Raises
+    ------
+    ValueError
+        Fewer than 3 frames seen by two views (no line can be fitted).
+    """
+    n_views, n = normalised.shape[:2]
+    valid = np.all(np.isfinite(normalised), axis=2) & (confidence > 0)
+    conf = np.where(valid, confidence, 0.0)
+    world = _stereo_points(cameras, normalised, confidence)
+    stereo = np.all(np.isfinite(world), axis=1)
+    if stereo.sum() < 3:
+        raise ValueError("fewer than 3 frames are seen by two views")
+    origin, direction = _line_through(cameras, world[stereo], direction)
+    position = np.zeros(n)
+    position[stereo] = (world[stereo] - origin) @ direction
+    focal = np.array([[c.matrix[0, 0], c.matrix[1, 1]] for c in cameras])
+    weights = conf.copy()
+    residual = np.full((n_views, n), np.nan)
+    information = np.zeros(n)
+    obs = np.where(valid[..., None], normalised, 0.0)
+    for round_number in range(iterations):
+        gradient = np.zeros(n)
+        hessian = np.zeros(n)
+        for v, cam in enumerate(cameras):
+            xc = (origin + np.outer(position, direction)) @ cam.rotation.T + cam.translation
+            dc = cam.rotation @ direction
+            proj = xc[:, :2] / xc[:, 2:3]
+            res = (proj - obs[v]) * focal[v]
+            jac = (dc[:2] - proj * dc[2]) / xc[:, 2:3] * focal[v]
+            residual[v] = np.where(valid[v], np.linalg.norm(res, axis=1), np.nan)
+            gradient += weights[v] * np.sum(jac * res, axis=1)
+            hessian += weights[v] * np.sum(jac * jac, axis=1)
+        seen = hessian > 0
+        position[seen] -= gradient[seen] / hessian[seen]
+        information = hessian
+        if round_number >= 1:
+            scale = max(1.4826 * float(np.nanmedian(residual[valid])), min_scale_px)
+            weights = conf * _tukey(np.nan_to_num(residual, nan=np.inf), scale)
+    inliers = weights > 0
+    position[information <= 0] = np.nan
+    first = np.flatnonzero(np.isfinite(position))
+    if first.size and np.nanmedian(position - position[first[0]]) < 0:
+        direction, position = -direction, -position
+    return RailFit(position, information, origin, direction, inliers, residual)

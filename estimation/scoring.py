@@ -1,0 +1,89 @@
+"""Scoring an estimate against an instrumented machine's encoder and force plate.
+
+Ground truth only scores a trial: nothing here feeds back into that trial's estimate.
+Error definitions are the result document's (``docs/formats.md``): RMSE, NRMSE as RMSE
+over the measured range in the window, and ``|est - meas| / meas`` for counts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .machine import Machine
+
+
+def encoder_displacement(counts: np.ndarray, machine: Machine) -> np.ndarray:
+    """Sled displacement (m) from cumulative quadrature counts, counted from the first sample."""
+    counts = np.asarray(counts, dtype=float)
+    return (counts - counts[0]) / machine.encoder_counts_per_rev * 2.0 * math.pi * machine.r1_m
+
+
+def sample_at(sensor_time: np.ndarray, values: np.ndarray, times: np.ndarray, *, offset_s: float = 0.0) -> np.ndarray:
+    """Linear interpolation of a sensor series at camera ``times`` (``nan`` outside its span).
+
+    ``offset_s`` is sensor time minus camera time of the same instant.
+    """
+    at = np.asarray(times) + offset_s
+    out = np.interp(at, sensor_time, values)
+    out[(at < sensor_time[0]) | (at > sensor_time[-1])] = np.nan
+    return out
+
+
+def rmse(estimate: np.ndarray, measured: np.ndarray) -> float | None:
+    """Root-mean-square error over samples where both are finite; ``None`` if there are none."""
+    ok = np.isfinite(estimate) & np.isfinite(measured)
+    if not ok.any():
+        return None
+    return float(np.sqrt(np.mean((estimate[ok] - measured[ok]) ** 2)))
+
+
+def nrmse(estimate: np.ndarray, measured: np.ndarray) -> float | None:
+    """RMSE divided by the range (max - min) of the measured samples; ``None`` for a flat signal."""
+    error = rmse(estimate, measured)
+    ok = np.isfinite(estimate) & np.isfinite(measured)
+    if error is None:
+        return None
+    spread = float(np.ptp(measured[ok]))
+    return error / spread if spread > 0 else None
+
+
+def count_error(estimated: float | None, measured: float | None) -> float | None:
+    """``|estimated - measured| / measured``; ``None`` when undefined."""
+    if estimated is None or measured is None or measured == 0:
+        return None
+    return abs(estimated - measured) / measured
+
+
+def estimate_clock_offset(
+    camera_time: np.ndarray,
+    camera_displacement: np.ndarray,
+    sensor_time: np.ndarray,
+    sensor_displacement: np.ndarray,
+    *,
+    max_offset_s: float = 2.0,
+    coarse_step_s: float = 0.01,
+) -> float:
+    """Sensor-minus-camera clock offset that best aligns two displacement tracks.
+
+    Minimises the RMSE between the camera track and the sensor track shifted by the
+    offset, over a grid of ``coarse_step_s`` within ``+-max_offset_s``, then refines to
+    1 ms around the best grid point. The mean of each track is removed at every lag so
+    that a different zero does not bias the match.
+    """
+    ok = np.isfinite(camera_displacement)
+    t, x = camera_time[ok], camera_displacement[ok]
+
+    def cost(offset: float) -> float:
+        at = t + offset
+        inside = (at >= sensor_time[0]) & (at <= sensor_time[-1])
+        if inside.sum() < max(10, 0.5 * t.size):
+            return math.inf
+        d = np.interp(at[inside], sensor_time, sensor_displacement) - x[inside]
+        return float(np.var(d))
+
+    coarse = np.arange(-max_offset_s, max_offset_s + 1e-9, coarse_step_s)
+    best = float(coarse[int(np.argmin([cost(o) for o in coarse]))])
+    fine = np.arange(best - coarse_step_s, best + coarse_step_s + 1e-9, 0.001)
+    return float(fine[int(np.argmin([cost(o) for o in fine]))])

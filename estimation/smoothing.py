@@ -1,0 +1,168 @@
+"""Resampling the irregular camera track and estimating its derivatives.
+
+* :func:`moving_average_track` - for the ``paper`` method: linear resampling onto a
+  uniform grid at the mean frame rate, a centred moving average, and central
+  differences. The paper smooths the displacement before counting repetitions and
+  differentiates it for force (sec. III-D, III-E) without naming a smoother; this is the
+  plainest reading, documented in ``docs/methods.md``.
+* :func:`spline_track` - for the ``default`` method: a penalised cubic B-spline
+  (P-spline, Eilers & Marx 1996) with the penalty chosen by generalised
+  cross-validation (Craven & Wahba, *Numer. Math.* 31, 1979), weighted by each frame's
+  Fisher information and made robust by Tukey-biweight reweighting. Velocity and
+  acceleration are the spline's own derivatives, so no finite difference amplifies the
+  noise. (``scipy.interpolate.make_smoothing_spline`` does the same for a cubic
+  smoothing spline, but its GCV search costs about 180 ms per 35-s trial here against
+  the 50-ms budget; one generalised eigendecomposition gives the whole GCV curve.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import BSpline
+from scipy.linalg import cho_factor, cho_solve, eigh
+from scipy.ndimage import uniform_filter1d
+
+
+@dataclass(frozen=True)
+class Track:
+    """A displacement track on a uniform time grid with its derivatives."""
+
+    time_s: np.ndarray
+    displacement_m: np.ndarray
+    smoothed_m: np.ndarray
+    velocity_mps: np.ndarray
+    acceleration_mps2: np.ndarray
+
+
+def uniform_grid(start: float, end: float, step: float) -> np.ndarray:
+    """Times ``start, start + step, ...`` not beyond ``end`` (inclusive within 1e-9 s)."""
+    count = int(np.floor((end - start) / step + 1e-9)) + 1
+    return start + step * np.arange(max(count, 1))
+
+
+def moving_average_track(
+    times: np.ndarray, displacement: np.ndarray, *, window: tuple[float, float], smoothing_s: float = 0.4
+) -> Track:
+    """The ``paper`` method's resampling, smoothing and differentiation.
+
+    Parameters
+    ----------
+    times, displacement : ndarray, shape (n,)
+        Frame times and the per-frame displacement (``nan`` for unusable frames).
+    window : (start, end)
+        Output interval (camera clock).
+    smoothing_s : float
+        Width of the centred moving average, rounded to an odd number (at least 3) of samples.
+    """
+    ok = np.isfinite(displacement)
+    t, x = times[ok], displacement[ok]
+    step = float(np.mean(np.diff(t)))
+    grid = uniform_grid(window[0], window[1], step)
+    raw = np.interp(grid, t, x)
+    width = max(3, round(smoothing_s / step) | 1)
+    smoothed = uniform_filter1d(raw, width, mode="nearest")
+    velocity = np.gradient(smoothed, step)
+    return Track(grid, raw, smoothed, velocity, np.gradient(velocity, step))
+
+
+def _tukey(standardised: np.ndarray) -> np.ndarray:
+    u = standardised / 4.685
+    return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
+
+
+def _penalty(count: int, order: int) -> np.ndarray:
+    difference = np.diff(np.eye(count), n=order, axis=0)
+    return difference.T @ difference
+
+
+def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float]:
+    """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
+
+    With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
+    ``B V (I + lam mu)^-1 V^T B^T W y`` and the hat matrix's trace is ``sum 1 / (1 + lam mu)``,
+    so the whole GCV curve costs one ``eigh``.
+    """
+    gram = basis.T @ (basis * w[:, None])
+    gram += 1e-9 * np.trace(gram) / gram.shape[0] * np.eye(gram.shape[0])
+    mu, vectors = eigh(penalty, gram)
+    mu = np.clip(mu, 0.0, None)
+    projected = vectors.T @ (basis.T @ (w * y))
+    fitted_basis = basis @ vectors
+    n = y.size
+    best = (np.inf, 0.0)
+    for lam in np.logspace(-8, 4, 49):
+        shrink = 1.0 / (1.0 + lam * mu)
+        residual = y - fitted_basis @ (shrink * projected)
+        dof = float(np.sum(shrink))
+        if dof >= n - 1:
+            continue
+        score = n * float(np.sum(w * residual**2)) / (n - dof) ** 2
+        if score < best[0]:
+            best = (score, float(lam))
+    lam = best[1]
+    return vectors @ (projected / (1.0 + lam * mu)), lam
+
+
+def spline_track(
+    times: np.ndarray,
+    position: np.ndarray,
+    information: np.ndarray,
+    *,
+    window: tuple[float, float],
+    step_s: float = 0.05,
+    knot_spacing_s: float = 0.2,
+    penalty_order: int = 3,
+    robust_rounds: int = 2,
+    zero_at: float | None = None,
+) -> Track:
+    """Robust penalised-spline (P-spline) smoothing of an irregularly sampled track.
+
+    Cubic B-splines on knots every ``knot_spacing_s`` with a difference penalty of order
+    ``penalty_order`` on their coefficients (Eilers & Marx, *Statist. Sci.* 11, 1996),
+    the penalty chosen by generalised cross-validation (Craven & Wahba, 1979), frames
+    weighted by their Fisher information, then Tukey-biweight reweighting at that penalty.
+    A third-order penalty leaves constant acceleration unpenalised, so the second
+    derivative (force) is not flattened towards zero.
+
+    Parameters
+    ----------
+    times, position : ndarray, shape (n,)
+        Frame times and positions (``nan`` for unusable frames).
+    information : ndarray, shape (n,)
+        Relative inverse variance of each position.
+    window : (start, end)
+        Output interval (camera clock).
+    step_s : float
+        Output grid step.
+    robust_rounds : int
+        Tukey reweighting rounds after the first fit.
+    zero_at : float, optional
+        Time whose smoothed position becomes displacement 0 (the start of the recording).
+
+    Returns
+    -------
+    Track
+        ``displacement_m`` and ``smoothed_m`` are both the spline (it is the estimate).
+    """
+    ok = np.isfinite(position) & (information > 0)
+    t, y = times[ok], position[ok]
+    w = information[ok] / np.mean(information[ok])
+    lo, hi = min(t[0], window[0]), max(t[-1], window[1])
+    inner = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / knot_spacing_s)), 1) + 1)
+    knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
+    basis = BSpline.design_matrix(t, knots, 3).toarray()
+    penalty = _penalty(basis.shape[1], penalty_order)
+    coefficients, lam = _gcv_solve(basis, y, w, penalty)
+    for _ in range(robust_rounds):
+        standardised = (y - basis @ coefficients) * np.sqrt(w)
+        scale = 1.4826 * np.median(np.abs(standardised)) + 1e-12
+        robust = w * _tukey(standardised / scale)
+        lhs = basis.T @ (basis * robust[:, None]) + lam * penalty
+        lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
+        coefficients = cho_solve(cho_factor(lhs), basis.T @ (robust * y))
+    spline = BSpline(knots, coefficients, 3, extrapolate=True)
+    grid = uniform_grid(window[0], window[1], step_s)
+    value = spline(grid) - (float(spline(zero_at)) if zero_at is not None else 0.0)
+    return Track(grid, value, value, spline.derivative(1)(grid), spline.derivative(2)(grid))
