@@ -6,10 +6,9 @@ Two estimators:
   the hip point cloud, projection onto the plane of the 2nd and 3rd principal components
   (the 1st being the depth-error direction), Euclidean distance from the first position.
 * :func:`rail_displacement` - the project's: the sled runs on a straight rail, so the hip
-  moves on a line. The line is fitted as a total-least-squares line in coordinates
-  whitened by the stereo rig's information matrix (where triangulation noise is
-  isotropic, so the fit is the maximum-likelihood line), and each frame's position on it
-  is solved from the raw image observations by Gauss-Newton with Tukey-biweight
+  moves on a line. The line is fitted robustly in the plane square to the viewing ray
+  (where triangulation noise is small and isotropic), and each frame's position on it is
+  solved from the raw image observations by Gauss-Newton with Tukey-biweight
   reweighting (Hampel et al., *Robust Statistics*, 1986). One coordinate per frame is
   observed by every view, so depth error no longer enters, single-view frames still
   count, and mis-detections are voted down by the other views.
@@ -79,22 +78,11 @@ class RailFit:
     residual_px: np.ndarray
 
 
-def _information_root(cameras: list[Camera], point: np.ndarray) -> np.ndarray:
-    """Cholesky factor ``L`` of the rig's Fisher information at ``point`` (pixel units)."""
-    info = np.zeros((3, 3))
-    for cam in cameras:
-        xc = cam.rotation @ point + cam.translation
-        jac = np.array([[1.0, 0.0, -xc[0] / xc[2]], [0.0, 1.0, -xc[1] / xc[2]]]) @ cam.rotation / xc[2]
-        jac = jac * np.array([[cam.matrix[0, 0]], [cam.matrix[1, 1]]])
-        info += jac.T @ jac
-    return np.linalg.cholesky(info)
-
-
 def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Line through whitened points by PCA, twice trimming points beyond 3.5 robust sigmas.
+    """Line through points by PCA, twice trimming points beyond 3.5 robust sigmas.
 
-    In whitened coordinates the off-line distance of a good point is Rayleigh distributed
-    (two isotropic Gaussian components), whose median is 1.1774 sigma.
+    With isotropic noise across the line (here: the lateral plane of the camera) the
+    off-line distance of a good point is Rayleigh distributed, whose median is 1.1774 sigma.
     """
     keep = np.ones(len(whitened), dtype=bool)
     for _ in range(3):
@@ -119,59 +107,22 @@ def _stereo_points(cameras: list[Camera], normalised: np.ndarray, confidence: np
     return triangulate_dlt(np.stack([c.extrinsic for c in cameras]), normalised, np.where(valid, confidence, 0.0))
 
 
-def fit_rail_direction(cameras: list[Camera], tracks: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
-    """The rail's 3-D direction pooled over many trials filmed by one calibrated rig.
+def _line_through(cameras: list[Camera], world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Origin and direction of the trial's rail line, square to the mean viewing ray.
 
-    A single 35-s trial cannot resolve how far the rail runs towards the camera (one pixel
-    of disparity is about 0.2 m of depth at 4 m with a 12-cm baseline), but every trial on
-    the same machine and camera shares the direction. Each trial's cloud is centred on its
-    own robust centre in whitened coordinates (the patient's position differs), the
-    centred clouds are stacked, and one robust total-least-squares line is fitted.
-
-    Parameters
-    ----------
-    cameras : list of Camera
-    tracks : list of (normalised, confidence)
-        Per trial, arrays as for :func:`rail_displacement`.
-
-    Returns
-    -------
-    ndarray, shape (3,)
-        Unit direction (its sign is arbitrary; each trial orients it to extension).
+    One 35-s trial cannot resolve how far the rail runs towards the camera (one pixel of
+    disparity is about 0.2 m of depth at 4 m with a 12-cm baseline: fitting that slope
+    per trial cost 2-6 % of displacement accuracy on the synthetic cohort), so the line
+    is taken in the plane square to the mean viewing ray, the camera being mounted
+    beside the machine; a rail yawed by 10 degrees then reads 1.5 % short.
     """
-    clouds = [_stereo_points(cameras, n, c) for n, c in tracks]
-    clouds = [p[np.all(np.isfinite(p), axis=1)] for p in clouds]
-    clouds = [p for p in clouds if len(p) >= 3]
-    if not clouds:
-        raise ValueError("no trial has 3 frames seen by two views")
-    root = _information_root(cameras, np.median(np.concatenate(clouds), axis=0))
-    stacked = []
-    for cloud in clouds:
-        whitened = cloud @ root
-        centre, _ = _robust_line(whitened)
-        stacked.append(whitened - centre)
-    _, axis = _robust_line(np.concatenate(stacked))
-    direction = np.linalg.solve(root.T, axis)
-    return direction / np.linalg.norm(direction)
-
-
-def _line_through(
-    cameras: list[Camera], world: np.ndarray, direction: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Origin and direction of the trial's rail line."""
-    if direction is None:
-        # No pooled direction: take the line in the plane square to the mean viewing ray
-        # (the camera is mounted beside the machine), as the depth slope is unresolvable.
-        mean_centre = np.mean([c.centre for c in cameras], axis=0)
-        ray = np.median(world, axis=0) - mean_centre
-        ray /= np.linalg.norm(ray)
-        flat = world - np.outer((world - np.median(world, axis=0)) @ ray, ray)
-        centre, axis = _robust_line(flat)
-        direction = axis - (axis @ ray) * ray
-        return centre, direction / np.linalg.norm(direction)
-    root = _information_root(cameras, np.median(world, axis=0))
-    centre, _ = _robust_line(world @ root)
-    return np.linalg.solve(root.T, centre), np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    mean_centre = np.mean([c.centre for c in cameras], axis=0)
+    middle = np.median(world, axis=0)
+    ray = (middle - mean_centre) / np.linalg.norm(middle - mean_centre)
+    flat = world - np.outer((world - middle) @ ray, ray)
+    centre, axis = _robust_line(flat)
+    direction = axis - (axis @ ray) * ray
+    return centre, direction / np.linalg.norm(direction)
 
 
 def rail_displacement(
@@ -179,7 +130,6 @@ def rail_displacement(
     normalised: np.ndarray,
     confidence: np.ndarray,
     *,
-    direction: np.ndarray | None = None,
     iterations: int = 6,
     min_scale_px: float = 0.5,
 ) -> RailFit:
@@ -193,9 +143,6 @@ def rail_displacement(
         Undistorted normalised image coordinates of the joint; ``nan`` where missing.
     confidence : ndarray, shape (n_views, n)
         Detector confidence in [0, 1], the observations' prior weights.
-    direction : ndarray, shape (3,), optional
-        The rail's direction from :func:`fit_rail_direction` (a machine's stored
-        ``rail_direction``); without it the line is taken square to the viewing ray.
     iterations : int
         Gauss-Newton / reweighting rounds.
     min_scale_px : float
@@ -218,7 +165,7 @@ def rail_displacement(
     stereo = np.all(np.isfinite(world), axis=1)
     if stereo.sum() < 3:
         raise ValueError("fewer than 3 frames are seen by two views")
-    origin, direction = _line_through(cameras, world[stereo], direction)
+    origin, direction = _line_through(cameras, world[stereo])
     position = np.zeros(n)
     position[stereo] = (world[stereo] - origin) @ direction
     focal = np.array([[c.matrix[0, 0], c.matrix[1, 1]] for c in cameras])

@@ -1,0 +1,82 @@
+"""Progress over the programme: normalised weekly values and their least-squares trendline.
+
+The reference paper (Kim et al. 2018, sec. V-D, Figs. 5-6) normalises each patient's
+repetitions and peak force of the involved leg at 50 % body weight by that patient's
+maximum over the study, averages over patients per week and fits a straight line.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Trend:
+    """Least-squares line of ``values`` on ``weeks``; ``intercept`` is the value at week 0."""
+
+    slope_per_week: float
+    intercept: float
+    r2: float | None
+    increase_pct: float
+
+    def to_dict(self) -> dict[str, float | None]:
+        return {
+            "slope_per_week": self.slope_per_week,
+            "intercept": self.intercept,
+            "r2": self.r2,
+            "increase_pct": self.increase_pct,
+        }
+
+
+def linear_trend(weeks: np.ndarray, values: np.ndarray) -> Trend | None:
+    """Ordinary least squares of ``values`` on ``weeks``.
+
+    ``increase_pct`` is ``100 * slope * (last week - first week)``: the change over the
+    study in percentage points of the normalised scale. ``r2`` is ``None`` when the values
+    do not vary. Returns ``None`` with fewer than two distinct weeks.
+    """
+    weeks = np.asarray(weeks, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if np.unique(weeks).size < 2:
+        return None
+    slope, intercept = np.polyfit(weeks, values, 1)
+    fitted = intercept + slope * weeks
+    total = float(np.sum((values - values.mean()) ** 2))
+    r2 = None if total == 0 else 1.0 - float(np.sum((values - fitted) ** 2)) / total
+    return Trend(float(slope), float(intercept), r2, float(100.0 * slope * (weeks.max() - weeks.min())))
+
+
+def normalise_by_patient_max(records: list[tuple[str, int, float]]) -> list[tuple[str, int, float]]:
+    """Divide each ``(patient, week, value)`` by that patient's maximum value (non-positive maxima dropped)."""
+    best: dict[str, float] = defaultdict(lambda: -np.inf)
+    for patient, _, value in records:
+        best[patient] = max(best[patient], value)
+    return [(p, w, v / best[p]) for p, w, v in records if best[p] > 0]
+
+
+def weekly_means(records: list[tuple[str, int, float]]) -> tuple[list[int], list[float]]:
+    """Mean over patients per week (a patient's several values in one week are averaged first)."""
+    per_patient: dict[tuple[int, str], list[float]] = defaultdict(list)
+    for patient, week, value in records:
+        per_patient[(week, patient)].append(value)
+    per_week: dict[int, list[float]] = defaultdict(list)
+    for (week, _), values in per_patient.items():
+        per_week[week].append(float(np.mean(values)))
+    weeks = sorted(per_week)
+    return weeks, [float(np.mean(per_week[w])) for w in weeks]
+
+
+def trend_document(records: list[tuple[str, int, float]]) -> dict[str, object] | None:
+    """``{"weeks", "mean", "slope_per_week", "intercept", "r2", "increase_pct"}`` of normalised records."""
+    if not records:
+        return None
+    weeks, means = weekly_means(normalise_by_patient_max(records))
+    trend = linear_trend(np.array(weeks), np.array(means))
+    document: dict[str, object] = {"weeks": weeks, "mean": means}
+    document.update(
+        trend.to_dict() if trend else {"slope_per_week": None, "intercept": None, "r2": None, "increase_pct": None}
+    )
+    return document
