@@ -87,11 +87,17 @@ def _leave_one_patient_out(trials: list[CohortTrial]) -> dict[str, Machine]:
         t = trial.data.trial
         if measured is None or measured.force_n is None or t.patient_mass_kg is None or t.weight_mass_kg is None:
             continue
-        sample = FitSample(trial.kinematics.track.acceleration_mps2, trial.kinematics.track.velocity_mps,
-                           measured.force_n, t.patient_mass_kg, t.weight_mass_kg)
+        sample = FitSample(
+            trial.kinematics.track.acceleration_mps2,
+            trial.kinematics.track.velocity_mps,
+            measured.force_n,
+            t.patient_mass_kg,
+            t.weight_mass_kg,
+        )
         equations = normal_equations(sample, t.machine)
-        per_patient[trial.patient] = per_patient[trial.patient] + equations if trial.patient in per_patient \
-            else equations
+        per_patient[trial.patient] = (
+            per_patient[trial.patient] + equations if trial.patient in per_patient else equations
+        )
     if not per_patient:
         return {}
     total = sum(per_patient.values(), NormalEquations(np.zeros((3, 3)), np.zeros(3), 0))
@@ -195,8 +201,12 @@ def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool
             machine = trial.data.trial.machine
             if trial.patient in fitted:
                 f = fitted[trial.patient]
-                machine = replace(machine, friction_n=f.friction_n, viscous_ns_per_m=f.viscous_ns_per_m,
-                                  moving_mass_fraction=f.moving_mass_fraction)
+                machine = replace(
+                    machine,
+                    friction_n=f.friction_n,
+                    viscous_ns_per_m=f.viscous_ns_per_m,
+                    moving_mass_fraction=f.moving_mass_fraction,
+                )
             trial.result = build_result(trial.data, trial.kinematics, machine=machine)
     root = Path(folder)
     return {
@@ -207,16 +217,28 @@ def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool
         "trends": cohort_trends(patients, trials),
         "machine_fit": {
             "mode": "leave-one-patient-out",
-            "patients": {p: {"friction_n": m.friction_n, "viscous_ns_per_m": m.viscous_ns_per_m,
-                             "moving_mass_fraction": m.moving_mass_fraction} for p, m in sorted(fitted.items())},
-        } if fitted else None,
+            "patients": {
+                p: {
+                    "friction_n": m.friction_n,
+                    "viscous_ns_per_m": m.viscous_ns_per_m,
+                    "moving_mass_fraction": m.moving_mass_fraction,
+                }
+                for p, m in sorted(fitted.items())
+            },
+        }
+        if fitted
+        else None,
         "trials": [
-            {"path": str(t.path.relative_to(root)), "patient_id": t.patient,
-             "reps": t.result["reps"] if t.result else None,
-             "peak_force_n": t.result["peak_force_n"] if t.result else None,
-             "accuracy": t.result["accuracy"] if t.result else None,
-             "clock_offset_s": t.result["clock_offset_s"] if t.result else None}
-            for t in trials if t.result is not None
+            {
+                "path": str(t.path.relative_to(root)),
+                "patient_id": t.patient,
+                "reps": t.result["reps"] if t.result else None,
+                "peak_force_n": t.result["peak_force_n"] if t.result else None,
+                "accuracy": t.result["accuracy"] if t.result else None,
+                "clock_offset_s": t.result["clock_offset_s"] if t.result else None,
+            }
+            for t in trials
+            if t.result is not None
         ],
         "failed": [{"path": str(t.path.relative_to(root)), "error": t.error} for t in trials if t.error],
     }

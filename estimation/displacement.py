@@ -16,7 +16,7 @@ Two estimators:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -161,6 +161,10 @@ def rail_displacement(
     n_views, n = normalised.shape[:2]
     valid = np.all(np.isfinite(normalised), axis=2) & (confidence > 0)
     conf = np.where(valid, confidence, 0.0)
+    # Work in the first camera's frame: the DLT and the medians are not invariant to the
+    # calibration's choice of world frame, the first camera is part of the rig.
+    world_to_first = (cameras[0].rotation, cameras[0].translation)
+    cameras = [_in_frame(c, *world_to_first) for c in cameras]
     world = _stereo_points(cameras, normalised, confidence)
     stereo = np.all(np.isfinite(world), axis=1)
     if stereo.sum() < 3:
@@ -196,4 +200,12 @@ def rail_displacement(
     first = np.flatnonzero(np.isfinite(position))
     if first.size and np.nanmedian(position - position[first[0]]) < 0:
         direction, position = -direction, -position
+    rotation, translation = world_to_first
+    origin, direction = rotation.T @ (origin - translation), rotation.T @ direction
     return RailFit(position, information, origin, direction, inliers, residual)
+
+
+def _in_frame(camera: Camera, rotation: np.ndarray, translation: np.ndarray) -> Camera:
+    """``camera`` re-expressed in the frame ``X' = rotation X + translation``."""
+    new_rotation = camera.rotation @ rotation.T
+    return replace(camera, rotation=new_rotation, translation=camera.translation - new_rotation @ translation)

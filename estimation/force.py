@@ -118,15 +118,15 @@ def normal_equations(sample: FitSample, machine: Machine) -> NormalEquations:
     return NormalEquations(x.T @ x, x.T @ target, int(ok.sum()))
 
 
-def solve_machine(equations: NormalEquations, machine: Machine, *, ridge: float = 1e-6) -> Machine:
+def solve_machine(equations: NormalEquations, machine: Machine, *, ridge: float = 1e-9) -> Machine:
     """Machine with ``moving_mass_fraction``, ``friction_n``, ``viscous_ns_per_m`` from summed normal equations.
 
-    A small ridge (relative to the Gram matrix's scale) keeps the solve defined when a
+    A small ridge, relative to each regressor's own scale, keeps the solve defined when a
     regressor does not vary (e.g. a single trial at constant speed).
     """
     if equations.samples < 10:
         raise ValueError(f"fitting a machine needs force-plate samples from trials; got {equations.samples}")
-    gram = equations.gram + ridge * np.trace(equations.gram) * np.eye(3)
+    gram = equations.gram + ridge * np.diag(np.diag(equations.gram))
     phi, friction, viscous = np.linalg.solve(gram, equations.moment)
     return replace(
         machine,

@@ -117,8 +117,7 @@ def repetition_table(
     Flags
     -----
     ``break``
-        The trough before the next repetition lasts longer than ``break_s`` (speed under
-        5 % of the set's peak speed).
+        More than ``break_s`` at the bottom before the next repetition.
     ``incomplete``
         Range below ``incomplete_fraction`` of the set's best range.
     ``slam``
@@ -142,6 +141,7 @@ def repetition_table(
     # Troughs: the minimum between consecutive downward crossings (and before the first).
     bounds = np.concatenate([[0], downs, [x.size - 1]])
     troughs = [int(bounds[k] + np.argmin(x[bounds[k] : bounds[k + 1] + 1])) for k in range(bounds.size - 1)]
+    tolerance = 0.02 * float(high - low)
     reps: list[Repetition] = []
     returns: list[float] = []
     for k in range(len(downs)):
@@ -149,48 +149,36 @@ def repetition_table(
         if b <= a + 1:
             continue
         peak = a + int(np.argmax(x[a : b + 1]))
-        push = slice(a, peak + 1)
-        rep_force = None if force_n is None else float(np.max(force_n[a : b + 1]))
+        # The push starts where the signal leaves the trough, the return ends where it gets back.
+        start = a + int(np.flatnonzero(x[a : peak + 1] <= x[a] + tolerance)[-1])
+        end = peak + int(np.flatnonzero(x[peak : b + 1] <= x[b] + tolerance)[0])
+        push = slice(start, peak + 1)
+        rep_force = None if force_n is None else float(np.max(force_n[start : end + 1]))
         power = None
-        if force_n is not None and peak > a:
+        if force_n is not None and peak > start:
             power = float(np.mean(force_n[push] * force_to_rail * v[push]))
         reps.append(
             Repetition(
-                start_s=float(t[a]),
-                end_s=float(t[b]),
-                range_m=float(x[peak] - min(x[a], x[b])),
+                start_s=float(t[start]),
+                end_s=float(t[end]),
+                range_m=float(x[peak] - min(x[start], x[end])),
                 peak_velocity_mps=float(np.max(v[push])),
-                mean_velocity_mps=float((x[peak] - x[a]) / max(t[peak] - t[a], 1e-9)),
+                mean_velocity_mps=float((x[peak] - x[start]) / max(t[peak] - t[start], 1e-9)),
                 peak_force_n=rep_force,
                 mean_power_w=power,
             )
         )
-        returns.append(float(-np.min(v[peak : b + 1])))
+        returns.append(float(-np.min(v[peak : end + 1])))
     if not reps:
         return reps
     best = max(r.range_m for r in reps)
     median_return = float(np.median(returns))
-    still = np.abs(v) < 0.05 * max(float(np.max(np.abs(v))), 1e-9)
-    for rep, ret in zip(reps, returns, strict=False):
+    for rep, ret in zip(reps, returns):
         if rep.range_m < incomplete_fraction * best:
             rep.flags.append("incomplete")
         if median_return > 0 and ret > slam_ratio * median_return:
             rep.flags.append("slam")
-    for left, right in itertools.pairwise(reps):
-        gap = (t >= left.end_s - break_s) & (t <= right.start_s + break_s)
-        if _longest_run(t, still & gap) > break_s:
+    for left, right in zip(reps[:-1], reps[1:]):
+        if right.start_s - left.end_s > break_s:
             left.flags.append("break")
     return reps
-
-
-def _longest_run(t: np.ndarray, mask: np.ndarray) -> float:
-    """Longest time span over which ``mask`` stays true."""
-    best, start = 0.0, None
-    for i, flag in enumerate(mask):
-        if flag and start is None:
-            start = i
-        if (not flag or i == mask.size - 1) and start is not None:
-            end = i if flag else i - 1
-            best = max(best, float(t[end] - t[start]))
-            start = None
-    return best

@@ -1,0 +1,151 @@
+"""Geometry: exact projections triangulate back; rectification, y-regulation; frame invariance."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from estimation.calibration import Camera
+from estimation.displacement import plane_displacement, rail_displacement
+from estimation.geometry import (
+    project_points,
+    rectify_stereo,
+    regulate_y,
+    reproject,
+    triangulate_dlt,
+    undistort_points,
+)
+from tests.conftest import make_rig
+
+
+def _points(rng: np.random.Generator, n: int = 50) -> np.ndarray:
+    return np.column_stack([rng.uniform(-0.8, 0.8, n), rng.uniform(-0.4, 0.4, n), rng.uniform(3.5, 4.5, n)])
+
+
+def test_it_inverts_distortion_to_a_thousandth_of_a_pixel() -> None:
+    rng = np.random.default_rng(0)
+    cam = make_rig()[1]
+    world = _points(rng)
+    pixels = project_points(cam, world)
+    normalised = undistort_points(cam, pixels)
+    xc = world @ cam.rotation.T + cam.translation
+    # 1e-3 px at f = 700 px: the iterative inversion converges far below detector noise.
+    assert_allclose(normalised, xc[:, :2] / xc[:, 2:3], atol=1e-3 / 700)
+
+
+def test_it_triangulates_exact_stereo_projections_back() -> None:
+    rng = np.random.default_rng(1)
+    cams = make_rig(yaw_deg=3.0)
+    world = _points(rng)
+    obs = np.stack([undistort_points(c, project_points(c, world)) for c in cams])
+    found = triangulate_dlt(np.stack([c.extrinsic for c in cams]), obs)
+    # Exact data: only round-off remains (depth is the worst axis, ~1e-6 m here).
+    assert_allclose(found, world, atol=1e-5)
+    assert_allclose(reproject(np.stack([c.extrinsic for c in cams]), found), obs, atol=1e-9)
+
+
+def test_it_triangulates_from_four_views_and_ignores_missing_ones() -> None:
+    rng = np.random.default_rng(2)
+    cams = []
+    for k, angle in enumerate((-30.0, -10.0, 10.0, 30.0)):
+        a = np.radians(angle)
+        rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        centre = np.array([4.0 * np.sin(a), 0.0, 4.0 - 4.0 * np.cos(a)])
+        cams.append(Camera(f"cam{k}", make_rig()[0].matrix, np.zeros(5), rot, -rot @ centre, (1280, 720)))
+    world = _points(rng)
+    obs = np.stack([undistort_points(c, project_points(c, world)) for c in cams])
+    obs[0, :10] = np.nan
+    obs[1, 5:15] = np.nan
+    found = triangulate_dlt(np.stack([c.extrinsic for c in cams]), obs)
+    assert_allclose(found, world, atol=1e-6)
+
+
+def test_it_returns_nan_for_points_seen_by_one_view() -> None:
+    cams = make_rig()
+    world = np.array([[0.1, 0.0, 4.0]])
+    obs = np.stack([undistort_points(c, project_points(c, world)) for c in cams])
+    obs[1] = np.nan
+    assert np.all(np.isnan(triangulate_dlt(np.stack([c.extrinsic for c in cams]), obs)))
+
+
+def test_it_rectifies_exact_correspondences_onto_equal_rows() -> None:
+    rng = np.random.default_rng(3)
+    cams = make_rig(yaw_deg=2.0)
+    rect = rectify_stereo(*cams)
+    world = _points(rng)
+    left = undistort_points(cams[0], project_points(cams[0], world), rotation=rect.rotation_left,
+                            projection=rect.projection_left)
+    right = undistort_points(cams[1], project_points(cams[1], world), rotation=rect.rotation_right,
+                             projection=rect.projection_right)
+    # Rectified rows agree to round-off; the rectified projections bring points back.
+    assert_allclose(left[:, 1], right[:, 1], atol=1e-6)
+    found = triangulate_dlt(rect.projections_world(), np.stack([left, right]))
+    assert_allclose(found, world, atol=1e-5)
+
+
+def test_it_regulates_y_to_the_mean_of_both_views() -> None:
+    left, right = regulate_y(np.array([[10.0, 100.0]]), np.array([[4.0, 104.0]]))
+    assert_allclose(left, [[10.0, 102.0]])
+    assert_allclose(right, [[4.0, 102.0]])
+
+
+def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
+    import cv2
+
+    return cv2.Rodrigues(np.array([rx, ry, rz]))[0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi),
+    st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5),
+)
+def test_it_gives_the_same_plane_displacement_in_any_world_frame(rx, ry, rz, tx, ty, tz) -> None:
+    rng = np.random.default_rng(4)
+    s = 0.2 * (1 - np.cos(np.linspace(0, 6 * np.pi, 120)))
+    cloud = np.outer(s, [0.9, -0.3, 0.1]) + rng.normal(0, [0.01, 0.01, 0.3], (120, 3))
+    moved = cloud @ _rotation(rx, ry, rz).T + np.array([tx, ty, tz])
+    # A rigid motion preserves PCA and distances up to round-off.
+    assert_allclose(plane_displacement(moved), plane_displacement(cloud), atol=1e-9)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(-0.5, 0.5), st.floats(-2, 2))
+def test_it_gives_the_same_rail_displacement_in_any_world_frame(rx, ry, tx) -> None:
+    rng = np.random.default_rng(5)
+    cams = make_rig()
+    s = 0.2 * (1 - np.cos(np.linspace(0, 6 * np.pi, 150)))
+    world = np.array([-0.3, 0.3, 4.0]) + np.outer(s, [-0.96, -0.26, 0.0])
+    obs = np.stack([undistort_points(c, project_points(c, world) + rng.normal(0, 1.0, (150, 2))) for c in cams])
+    conf = np.full((2, 150), 0.9)
+    base = rail_displacement(cams, obs, conf)
+    # Re-express the rig in another world frame: X_w' = R X_w + t.
+    r, t = _rotation(rx, ry, 0.3), np.array([tx, 1.0, -0.5])
+    moved = [Camera(c.name, c.matrix, c.distortion, c.rotation @ r.T, c.translation - c.rotation @ r.T @ t, c.size)
+             for c in cams]
+    other = rail_displacement(moved, obs, conf)
+    # The same observations in another frame: positions agree up to the arbitrary origin.
+    # The iterative robust fit turns round-off of the frame change into micrometres.
+    assert_allclose(other.position - other.position[0], base.position - base.position[0], atol=1e-4)
+
+
+def test_it_recovers_rail_displacement_from_noisy_views() -> None:
+    rng = np.random.default_rng(6)
+    cams = make_rig()
+    n = 280
+    s = 0.2 * (1 - np.cos(np.linspace(0, 14 * 2 * np.pi, n)))
+    world = np.array([-0.3, 0.3, 4.0]) + np.outer(s, [-0.96, -0.26, 0.0])
+    pix = [project_points(c, world) + rng.normal(0, 2.0, (n, 2)) for c in cams]
+    pix[0][5::25] += 40.0  # gross mis-detections in one view
+    obs = np.stack([undistort_points(c, p) for c, p in zip(cams, pix)])
+    fit = rail_displacement(cams, obs, np.full((2, n), 0.9))
+    ok = np.isfinite(fit.position)
+    error = fit.position[ok] - s[ok]
+    error -= np.median(error)  # the line's origin is arbitrary
+    # 2 px per coordinate and view at 4 m, f = 700 px: four coordinates observe the
+    # position, about 6 mm per frame; 12 mm leaves room for the rejected frames.
+    assert ok.sum() > 0.95 * n
+    assert np.sqrt(np.mean(error**2)) < 0.012
+    assert not fit.inliers[0, 5::25].any()
