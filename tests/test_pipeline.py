@@ -1,0 +1,97 @@
+"""One trial end to end: the result document, degenerate data, clock alignment, the command line."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from estimation import InputError, run_trial
+
+TRUTH_KEYS = ("displacement", "force", "reps", "peak_force_n", "clock_offset_s", "accuracy", "quality")
+
+
+@pytest.mark.parametrize("method", ["paper", "default"])
+def test_it_returns_a_complete_json_safe_result(small_cohort: Path, method: str) -> None:
+    result = run_trial(small_cohort / "P02" / "week02" / "right_50", method=method)
+    json.dumps(result, allow_nan=False)  # no NaN anywhere
+    assert result["format"] == "aclpress-result/1"
+    assert all(key in result for key in TRUTH_KEYS)
+    n = len(result["displacement"]["time_s"])
+    assert n == len(result["displacement"]["estimated_m"]) == len(result["force"]["estimated_n"]) > 100
+    assert result["reps"]["estimated"] > 5
+    assert len(result["repetitions"]) >= result["reps"]["estimated"] - 1
+    assert result["accuracy"]["displacement_nrmse"] < 0.2
+
+
+def test_it_leaves_sensor_fields_null_without_sensors(small_cohort: Path, tmp_path: Path) -> None:
+    bundle = tmp_path / "t"
+    shutil.copytree(small_cohort / "P01" / "week02" / "left_30", bundle)
+    doc = json.loads((bundle / "trial.json").read_text())
+    for key in ("encoder", "force_plate", "weight_mass_kg"):
+        doc.pop(key)
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    result = run_trial(bundle)
+    assert result["displacement"]["measured_m"] is None
+    assert result["force"]["estimated_n"] is None  # no stack mass: no force, never a made-up one
+    assert result["reps"]["measured"] is None
+    assert set(result["accuracy"].values()) == {None}
+    assert result["reps"]["estimated"] > 5
+
+
+def test_it_estimates_the_clock_offset_it_is_asked_to(small_cohort: Path) -> None:
+    truth = json.loads((small_cohort / "ground_truth.json").read_text())["trials"]
+    aligned = [rel for rel, t in truth.items() if t["clock_offset_s"] != 0.0]
+    assert aligned, "the generator puts an offset on about a fifth of the trials"
+    for rel in aligned[:3]:
+        result = run_trial(small_cohort / rel)
+        # The sensor's 55 Hz samples against a smoothed 8 Hz track: within 20 ms.
+        assert result["clock_offset_s"] == pytest.approx(truth[rel]["clock_offset_s"], abs=0.02)
+
+
+def test_it_refuses_a_window_with_too_few_frames(small_cohort: Path, tmp_path: Path) -> None:
+    bundle = tmp_path / "t"
+    shutil.copytree(small_cohort / "P01" / "week01" / "right_30", bundle)
+    doc = json.loads((bundle / "trial.json").read_text())
+    doc["window_s"] = [10.0, 10.5]
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="trial.json: window_s: holds [0-9] camera frames"):
+        run_trial(bundle)
+
+
+def test_it_refuses_keypoints_without_any_stereo_frame(small_cohort: Path, tmp_path: Path) -> None:
+    bundle = tmp_path / "t"
+    shutil.copytree(small_cohort / "P01" / "week01" / "right_30", bundle)
+    lines = (bundle / "keypoints.csv").read_text().splitlines()
+    keep = [lines[0]] + [x for x in lines[1:] if not (",right,hip" in x and float(x.split(",")[0]) > 1.0)]
+    keep = [x for x in keep if not (",left,hip" in x and x.split(",")[0] != "time_s" and float(x.split(",")[0]) <= 1.0)]
+    (bundle / "keypoints.csv").write_text("\n".join(keep))
+    with pytest.raises(InputError, match="is seen by two views in 0 frames"):
+        run_trial(bundle)
+
+
+def test_the_command_line_prints_json_and_exits_2_on_bad_input(small_cohort: Path, tmp_path: Path) -> None:
+    bundle = small_cohort / "C01" / "week01" / "left_50"
+    done = subprocess.run([sys.executable, "-m", "estimation", "run", str(bundle), "--json", "--method", "paper"],
+                          capture_output=True, text=True, check=True)
+    assert json.loads(done.stdout)["method"] == "paper"
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "trial.json").write_text("{not json")
+    done = subprocess.run([sys.executable, "-m", "estimation", "run", str(broken)], capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 2
+    assert "trial.json: is not valid JSON (line 1" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_repetition_counts_match_the_encoder_on_most_trials(small_cohort: Path) -> None:
+    truth = json.loads((small_cohort / "ground_truth.json").read_text())["trials"]
+    errors = [run_trial(small_cohort / rel)["reps"] for rel in list(truth)[:12]]
+    exact = np.mean([r["estimated"] == r["measured"] for r in errors])
+    assert exact >= 0.9
