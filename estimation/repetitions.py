@@ -173,12 +173,12 @@ def repetition_table(
         return reps
     best = max(r.range_m for r in reps)
     median_return = float(np.median(returns))
-    for rep, ret in zip(reps, returns):
+    for rep, ret in zip(reps, returns, strict=False):
         if rep.range_m < incomplete_fraction * best:
             rep.flags.append("incomplete")
         if median_return > 0 and ret > slam_ratio * median_return:
             rep.flags.append("slam")
-    for left, right in zip(reps[:-1], reps[1:]):
+    for left, right in itertools.pairwise(reps):
         if right.start_s - left.end_s > break_s:
             left.flags.append("break")
     return reps

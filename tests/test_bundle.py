@@ -135,9 +135,11 @@ def test_it_reads_openpose_body25_and_coco_layouts() -> None:
     body25[12 * 3 : 12 * 3 + 3] = [100.0, 200.0, 0.9]  # LHip in BODY_25
     coco = [0.0] * 54
     coco[11 * 3 : 11 * 3 + 3] = [110.0, 210.0, 0.8]  # LHip in COCO-18
-    frames = [("a_keypoints.json", json.dumps({"people": [{"pose_keypoints_2d": body25}]}).encode()),
-              ("b_keypoints.json", json.dumps({"people": [{"pose_keypoints_2d": coco}]}).encode()),
-              ("c_keypoints.json", b'{"people": []}')]
+    frames = [
+        ("a_keypoints.json", json.dumps({"people": [{"pose_keypoints_2d": body25}]}).encode()),
+        ("b_keypoints.json", json.dumps({"people": [{"pose_keypoints_2d": coco}]}).encode()),
+        ("c_keypoints.json", b'{"people": []}'),
+    ]
     arr = read_openpose_frames(frames)
     np.testing.assert_allclose(arr[0, 0], [100.0, 200.0, 0.9])
     np.testing.assert_allclose(arr[1, 0], [110.0, 210.0, 0.8])

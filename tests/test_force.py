@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.testing import assert_allclose
 
-from estimation.force import G, FitSample, fit_machine, machine_force, paper_force
+from estimation.force import FitSample, G, fit_machine, machine_force, paper_force
 from estimation.machine import Machine
 from estimation.synth import true_force
 
@@ -24,8 +24,11 @@ def test_it_applies_equation_3_to_a_known_trajectory() -> None:
     expected = (inertia * acceleration + static) / math.cos(math.radians(35))
     assert_allclose(force, expected, rtol=1e-12)
     # At rest the plate carries the stack through the 2:1 pulley plus the body's weight along the rail.
-    assert_allclose(paper_force(np.zeros(1), machine=machine, patient_mass_kg=m, weight_mass_kg=mw),
-                    static / math.cos(math.radians(35)), rtol=1e-12)
+    assert_allclose(
+        paper_force(np.zeros(1), machine=machine, patient_mass_kg=m, weight_mass_kg=mw),
+        static / math.cos(math.radians(35)),
+        rtol=1e-12,
+    )
 
 
 def test_it_adds_the_weight_stacks_inertia_in_the_complete_model() -> None:
@@ -46,8 +49,16 @@ def test_it_fits_friction_and_moving_mass_from_exact_force() -> None:
         x = 0.18 * (1 - np.cos(rng.uniform(2.0, 3.0) * t))
         v, a = np.gradient(x, t), np.gradient(np.gradient(x, t), t)
         mass, weight = rng.uniform(60, 95), rng.uniform(20, 45)
-        force = true_force(t, x, machine=machine, patient_mass_kg=mass, weight_mass_kg=weight,
-                           moving_fraction=0.83, friction_n=27.0, viscous=14.0)
+        force = true_force(
+            t,
+            x,
+            machine=machine,
+            patient_mass_kg=mass,
+            weight_mass_kg=weight,
+            moving_fraction=0.83,
+            friction_n=27.0,
+            viscous=14.0,
+        )
         samples.append(FitSample(a, v, force, mass, weight))
     fitted = fit_machine(samples, machine)
     # Noise-free data: the linear least squares recovers the truth to a small ridge bias.

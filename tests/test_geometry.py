@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -75,10 +76,12 @@ def test_it_rectifies_exact_correspondences_onto_equal_rows() -> None:
     cams = make_rig(yaw_deg=2.0)
     rect = rectify_stereo(*cams)
     world = _points(rng)
-    left = undistort_points(cams[0], project_points(cams[0], world), rotation=rect.rotation_left,
-                            projection=rect.projection_left)
-    right = undistort_points(cams[1], project_points(cams[1], world), rotation=rect.rotation_right,
-                             projection=rect.projection_right)
+    left = undistort_points(
+        cams[0], project_points(cams[0], world), rotation=rect.rotation_left, projection=rect.projection_left
+    )
+    right = undistort_points(
+        cams[1], project_points(cams[1], world), rotation=rect.rotation_right, projection=rect.projection_right
+    )
     # Rectified rows agree to round-off; the rectified projections bring points back.
     assert_allclose(left[:, 1], right[:, 1], atol=1e-6)
     found = triangulate_dlt(rect.projections_world(), np.stack([left, right]))
@@ -92,15 +95,17 @@ def test_it_regulates_y_to_the_mean_of_both_views() -> None:
 
 
 def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
-    import cv2
-
     return cv2.Rodrigues(np.array([rx, ry, rz]))[0]
 
 
 @settings(max_examples=25, deadline=None)
 @given(
-    st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi), st.floats(-np.pi, np.pi),
-    st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5),
+    st.floats(-np.pi, np.pi),
+    st.floats(-np.pi, np.pi),
+    st.floats(-np.pi, np.pi),
+    st.floats(-5, 5),
+    st.floats(-5, 5),
+    st.floats(-5, 5),
 )
 def test_it_gives_the_same_plane_displacement_in_any_world_frame(rx, ry, rz, tx, ty, tz) -> None:
     rng = np.random.default_rng(4)
@@ -123,8 +128,10 @@ def test_it_gives_the_same_rail_displacement_in_any_world_frame(rx, ry, tx) -> N
     base = rail_displacement(cams, obs, conf)
     # Re-express the rig in another world frame: X_w' = R X_w + t.
     r, t = _rotation(rx, ry, 0.3), np.array([tx, 1.0, -0.5])
-    moved = [Camera(c.name, c.matrix, c.distortion, c.rotation @ r.T, c.translation - c.rotation @ r.T @ t, c.size)
-             for c in cams]
+    moved = [
+        Camera(c.name, c.matrix, c.distortion, c.rotation @ r.T, c.translation - c.rotation @ r.T @ t, c.size)
+        for c in cams
+    ]
     other = rail_displacement(moved, obs, conf)
     # The same observations in another frame: positions agree up to the arbitrary origin.
     # The iterative robust fit turns round-off of the frame change into micrometres.
@@ -139,7 +146,7 @@ def test_it_recovers_rail_displacement_from_noisy_views() -> None:
     world = np.array([-0.3, 0.3, 4.0]) + np.outer(s, [-0.96, -0.26, 0.0])
     pix = [project_points(c, world) + rng.normal(0, 2.0, (n, 2)) for c in cams]
     pix[0][5::25] += 40.0  # gross mis-detections in one view
-    obs = np.stack([undistort_points(c, p) for c, p in zip(cams, pix)])
+    obs = np.stack([undistort_points(c, p) for c, p in zip(cams, pix, strict=False)])
     fit = rail_displacement(cams, obs, np.full((2, n), 0.9))
     ok = np.isfinite(fit.position)
     error = fit.position[ok] - s[ok]

@@ -77,14 +77,19 @@ def test_it_refuses_keypoints_without_any_stereo_frame(small_cohort: Path, tmp_p
 
 def test_the_command_line_prints_json_and_exits_2_on_bad_input(small_cohort: Path, tmp_path: Path) -> None:
     bundle = small_cohort / "C01" / "week01" / "left_50"
-    done = subprocess.run([sys.executable, "-m", "estimation", "run", str(bundle), "--json", "--method", "paper"],
-                          capture_output=True, text=True, check=True)
+    done = subprocess.run(
+        [sys.executable, "-m", "estimation", "run", str(bundle), "--json", "--method", "paper"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert json.loads(done.stdout)["method"] == "paper"
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / "trial.json").write_text("{not json")
-    done = subprocess.run([sys.executable, "-m", "estimation", "run", str(broken)], capture_output=True, text=True,
-                          check=False)
+    done = subprocess.run(
+        [sys.executable, "-m", "estimation", "run", str(broken)], capture_output=True, text=True, check=False
+    )
     assert done.returncode == 2
     assert "trial.json: is not valid JSON (line 1" in done.stderr
     assert "Traceback" not in done.stderr

@@ -49,7 +49,7 @@ def test_it_tabulates_each_repetition_and_flags_control_problems() -> None:
     starts = [1.0, 4.0, 7.0, 13.0, 16.0]  # a 3.5-s break before the 4th repetition
     ranges = [0.40, 0.40, 0.40, 0.40, 0.25]  # the last is incomplete
     returns = [1.2, 1.2, 1.2, 1.2, 0.35]  # and slammed (return speed 2.1 times the others)
-    for start, extent, back in zip(starts, ranges, returns):
+    for start, extent, back in zip(starts, ranges, returns, strict=False):
         up = (t >= start) & (t < start + 1.0)
         x[up] = extent * (1 - np.cos(np.pi * (t[up] - start))) / 2
         down = (t >= start + 1.0) & (t < start + 1.0 + back)
