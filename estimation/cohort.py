@@ -19,10 +19,11 @@ import numpy as np
 from . import __version__
 from .bundle import TrialData, load_bundle
 from .errors import InputError
-from .force import FitSample, NormalEquations, normal_equations, solve_machine
+from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .machine import Machine
 from .pipeline import METHODS, Kinematics, build_result, estimate_kinematics, measure
 from .repetitions import percent_symmetry
+from .scoring import nrmse
 from .trends import trend_document
 
 COHORT_FORMAT = "aclpress-cohort/1"
@@ -77,6 +78,23 @@ def read_cohort(folder: Path) -> tuple[list[dict[str, Any]], list[CohortTrial]]:
     return patients, trials
 
 
+#: A trial whose camera force under the stored machine misses its force plate by more than
+#: this NRMSE is a failed track, not information about friction: it stays out of the fit.
+FIT_SCREEN_NRMSE = 0.5
+
+
+def _plausible(sample: FitSample, machine: Machine) -> bool:
+    predicted = machine_force(
+        sample.acceleration,
+        sample.velocity,
+        machine=machine,
+        patient_mass_kg=sample.patient_mass_kg,
+        weight_mass_kg=sample.weight_mass_kg,
+    )
+    error = nrmse(predicted, sample.measured_force_n)
+    return error is not None and error < FIT_SCREEN_NRMSE
+
+
 def _leave_one_patient_out(trials: list[CohortTrial]) -> dict[str, Machine]:
     """Per patient, the machine fitted on every other patient's force-plate trials."""
     per_patient: dict[str, NormalEquations] = {}
@@ -94,6 +112,8 @@ def _leave_one_patient_out(trials: list[CohortTrial]) -> dict[str, Machine]:
             t.patient_mass_kg,
             t.weight_mass_kg,
         )
+        if not _plausible(sample, t.machine):
+            continue
         equations = normal_equations(sample, t.machine)
         per_patient[trial.patient] = (
             per_patient[trial.patient] + equations if trial.patient in per_patient else equations

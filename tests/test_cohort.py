@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from estimation.cohort import run_cohort
+from estimation.synth import CohortSpec, generate_cohort
 
 
 @pytest.fixture(scope="module")
@@ -59,3 +60,12 @@ def test_it_reports_trends_for_both_series(results: dict[str, dict]) -> None:
             block = results["default"]["trends"][key][side]
             assert block["weeks"] == [1, 2, 3, 4]
             assert all(0 < m <= 1 for m in block["mean"])
+
+
+def test_one_failed_track_does_not_poison_the_machine_fit(tmp_path: Path) -> None:
+    # Seed 7 holds a trial whose camera track fails (P02/week01/left_50); before the fit's
+    # plausibility screen it drove every other patient's moving-mass fraction to 0.
+    truth = generate_cohort(tmp_path, seed=7, spec=CohortSpec.small())["machine"]
+    fit = run_cohort(tmp_path, method="default")["machine_fit"]["patients"]
+    for params in fit.values():
+        assert params["moving_mass_fraction"] == pytest.approx(truth["moving_mass_fraction"], abs=0.1)
