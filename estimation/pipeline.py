@@ -12,7 +12,7 @@ A trial's own encoder and force plate never enter its estimate: they are read on
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -377,13 +377,3 @@ def run_trial(
     data = load_bundle(bundle, machine=machine, calibration=calibration)
     kin = estimate_kinematics(data, method=method)
     return build_result(data, kin)
-
-
-def with_fitted(machine: Machine, fitted: Machine) -> Machine:
-    """``machine`` with the fitted friction and mass fraction of ``fitted``."""
-    return replace(
-        machine,
-        friction_n=fitted.friction_n,
-        viscous_ns_per_m=fitted.viscous_ns_per_m,
-        moving_mass_fraction=fitted.moving_mass_fraction,
-    )
