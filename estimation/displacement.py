@@ -22,6 +22,7 @@ import numpy as np
 
 from .calibration import Camera
 from .geometry import triangulate_dlt
+from .robust import tukey_weights
 
 
 def plane_displacement(points: np.ndarray) -> np.ndarray:
@@ -94,11 +95,6 @@ def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sigma = np.median(distance[keep]) / 1.1774 + 1e-12
         keep = distance < 3.5 * sigma
     return centre, axis
-
-
-def _tukey(residual: np.ndarray, scale: float) -> np.ndarray:
-    u = residual / (4.685 * scale)
-    return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
 
 
 def _stereo_points(cameras: list[Camera], normalised: np.ndarray, confidence: np.ndarray) -> np.ndarray:
@@ -194,7 +190,7 @@ def rail_displacement(
         information = hessian
         if round_number >= 1:
             scale = max(1.4826 * float(np.nanmedian(residual[valid])), min_scale_px)
-            weights = conf * _tukey(np.nan_to_num(residual, nan=np.inf), scale)
+            weights = conf * tukey_weights(np.nan_to_num(residual, nan=np.inf) / scale)
     inliers = weights > 0
     position[information <= 0] = np.nan
     first = np.flatnonzero(np.isfinite(position))

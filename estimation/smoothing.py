@@ -24,6 +24,8 @@ from scipy.interpolate import BSpline
 from scipy.linalg import cho_factor, cho_solve, eigh
 from scipy.ndimage import uniform_filter1d
 
+from .robust import tukey_weights
+
 
 @dataclass(frozen=True)
 class Track:
@@ -65,11 +67,6 @@ def moving_average_track(
     smoothed = uniform_filter1d(raw, width, mode="nearest")
     velocity = np.gradient(smoothed, step)
     return Track(grid, raw, smoothed, velocity, np.gradient(velocity, step))
-
-
-def _tukey(standardised: np.ndarray) -> np.ndarray:
-    u = standardised / 4.685
-    return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
 
 
 def _penalty(count: int, order: int) -> np.ndarray:
@@ -159,7 +156,7 @@ def spline_track(
     for _ in range(robust_rounds):
         standardised = (y - basis @ coefficients) * np.sqrt(w)
         scale = 1.4826 * np.median(np.abs(standardised)) + 1e-12
-        robust = w * _tukey(standardised / scale)
+        robust = w * tukey_weights(standardised / scale)
         lhs = basis.T @ (basis * robust[:, None]) + lam * penalty
         lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
         coefficients = cho_solve(cho_factor(lhs), basis.T @ (robust * y))
