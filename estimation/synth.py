@@ -222,7 +222,6 @@ def _frame_times(rng: np.random.Generator, camera_hz: float) -> np.ndarray:
 
 
 def _body(
-    times: np.ndarray,
     x: np.ndarray,
     *,
     rail: np.ndarray,
@@ -233,10 +232,9 @@ def _body(
     shank_m: float,
     hyperextends: bool,
 ) -> dict[str, np.ndarray]:
-    """3-D joint positions (camera frame) at ``times``; the working leg's foot is on the plate."""
+    """3-D joint positions (camera frame) for sled displacements ``x``; the working leg's foot is on the plate."""
     hip_mid = hip_start + np.outer(x, rail)
     lateral = to_camera[:, 2]  # machine Z (away from the camera) in camera coordinates
-    up = -to_camera[:, 1] * -1.0
     up = to_camera @ np.array([0.0, 1.0, 0.0])
     rest = math.hypot(thigh_m, shank_m)
     towards_plate = -rail
@@ -267,7 +265,7 @@ def _body(
         joints[f"hip_{side}"] = hip
         joints[f"knee_{side}"] = knee
         joints[f"ankle_{side}"] = ankle
-        joints[f"shoulder_{side}"] = hip + 0.5 * towards_plate * -1.0 + 0.25 * up + 0.08 * offset
+        joints[f"shoulder_{side}"] = hip - 0.5 * towards_plate + 0.25 * up + 0.08 * offset
     return joints
 
 
@@ -380,7 +378,6 @@ def generate_trial(
     x_cam = np.interp(capture, plan.time_s, plan.displacement_m)
     hyper = bool(rng.random() < 0.05)
     joints = _body(
-        capture,
         x_cam,
         rail=rail,
         hip_start=hip_start,
