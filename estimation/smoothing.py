@@ -69,6 +69,13 @@ def moving_average_track(
     return Track(grid, raw, smoothed, velocity, np.gradient(velocity, step))
 
 
+#: Inflation of the effective degrees of freedom in GCV (Kim & Gu, *JRSS B* 66, 2004; mgcv's
+#: ``gamma``). Plain GCV (1.0) has a spurious minimum at near-interpolation: it took it on one
+#: trial of the seed-7 demo cohort (penalty 3e-8, the track bent by metres through a lost-track
+#: gap). 1.2 removes it and, on the seed-1 and seed-7 small cohorts, beats 1.0, 1.4 and 1.8.
+GCV_GAMMA = 1.2
+
+
 def _penalty(count: int, order: int) -> np.ndarray:
     difference = np.diff(np.eye(count), n=order, axis=0)
     return difference.T @ difference
@@ -92,7 +99,7 @@ def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndar
     for lam in np.logspace(-8, 4, 49):
         shrink = 1.0 / (1.0 + lam * mu)
         residual = y - fitted_basis @ (shrink * projected)
-        dof = float(np.sum(shrink))
+        dof = GCV_GAMMA * float(np.sum(shrink))
         if dof >= n - 1:
             continue
         score = n * float(np.sum(w * residual**2)) / (n - dof) ** 2
@@ -118,7 +125,8 @@ def spline_track(
 
     Cubic B-splines on knots every ``knot_spacing_s`` with a difference penalty of order
     ``penalty_order`` on their coefficients (Eilers & Marx, *Statist. Sci.* 11, 1996),
-    the penalty chosen by generalised cross-validation (Craven & Wahba, 1979), frames
+    the penalty chosen by generalised cross-validation (Craven & Wahba, 1979) with the
+    degrees of freedom inflated by :data:`GCV_GAMMA`, frames
     weighted by their Fisher information, then Tukey-biweight reweighting at that penalty.
     A third-order penalty leaves constant acceleration unpenalised, so the second
     derivative (force) is not flattened towards zero.

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from estimation import run_trial
 from estimation.cohort import run_cohort
 from estimation.synth import CohortSpec, generate_cohort
 
@@ -62,10 +63,25 @@ def test_it_reports_trends_for_both_series(results: dict[str, dict]) -> None:
             assert all(0 < m <= 1 for m in block["mean"])
 
 
-def test_one_failed_track_does_not_poison_the_machine_fit(tmp_path: Path) -> None:
-    # Seed 7 holds a trial whose camera track fails (P02/week01/left_50); before the fit's
-    # plausibility screen it drove every other patient's moving-mass fraction to 0.
-    truth = generate_cohort(tmp_path, seed=7, spec=CohortSpec.small())["machine"]
-    fit = run_cohort(tmp_path, method="default")["machine_fit"]["patients"]
+@pytest.fixture(scope="module")
+def seed7(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The demo's cohort: its P02/week01/left_50 loses the track of one view for 2.8 s."""
+    folder = tmp_path_factory.mktemp("seed7")
+    generate_cohort(folder, seed=7, spec=CohortSpec.small())
+    return folder
+
+
+def test_the_smoother_does_not_interpolate_through_a_lost_track(seed7: Path) -> None:
+    # Plain GCV chose a penalty of 3e-8 here and bent the track to -8.9 m in the gap (NRMSE 2.6).
+    result = run_trial(seed7 / "P02" / "week01" / "left_50")
+    assert result["accuracy"]["displacement_nrmse"] < 0.1
+    assert min(v for v in result["displacement"]["estimated_m"]) > -0.1
+
+
+def test_one_failed_track_does_not_poison_the_machine_fit(seed7: Path) -> None:
+    # Before the fit's plausibility screen, the trial above drove every other patient's
+    # moving-mass fraction to 0.
+    truth = json.loads((seed7 / "ground_truth.json").read_text())["machine"]
+    fit = run_cohort(seed7, method="default")["machine_fit"]["patients"]
     for params in fit.values():
         assert params["moving_mass_fraction"] == pytest.approx(truth["moving_mass_fraction"], abs=0.1)
