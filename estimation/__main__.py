@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -87,7 +88,15 @@ def _synth(args: argparse.Namespace) -> None:
 
 def _bench(args: argparse.Namespace) -> None:
     from .bench import main as bench_main  # noqa: PLC0415
+    from .bench import one_core_command, pin_to_one_core  # noqa: PLC0415
 
+    relaunch = one_core_command(sys.argv[2:])
+    if relaunch is not None:
+        command, env = relaunch
+        done = subprocess.run(command, env=env, preexec_fn=pin_to_one_core, check=False)
+        if done.returncode:
+            raise SystemExit(done.returncode)
+        return
     bench_main(seed=args.seed, small=args.small, rates=args.camera_hz)
 
 

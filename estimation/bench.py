@@ -9,6 +9,7 @@ whole cohort run including reading every file.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -94,9 +95,30 @@ def print_report(report: dict[str, object]) -> None:
                 print(f"trend {key:22s} {side:9s}: increase {block['increase_pct']:5.1f} pp, r2 {block['r2']:.2f}")
 
 
+def one_core_command(argv: list[str]) -> tuple[list[str], dict[str, str]] | None:
+    """The command and environment that re-run ``bench`` on one core, or ``None`` if already there.
+
+    BLAS sizes its thread pool when numpy is imported; pinning the running process to one
+    core afterwards leaves two BLAS threads taking turns on it, which tripled the default
+    method's time per trial (68 vs 20 ms measured here). So the benchmark re-launches
+    itself pinned, with one BLAS thread, before numpy starts.
+    """
+    if os.environ.get(_PINNED) == "1" or not hasattr(os, "sched_setaffinity"):
+        return None
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env[_PINNED] = "1"
+    return [sys.executable, "-m", "estimation", "bench", *argv], env
+
+
+_PINNED = "ACLPRESS_BENCH_ONE_CORE"
+
+
+def pin_to_one_core() -> None:
+    """Used as ``preexec_fn``: run the child on the first core this process may use."""
+    os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
 def main(*, seed: int = 2018, small: bool = False, rates: list[float] | None = None) -> None:
-    """Run the benchmark and print it (restricted to one CPU core, as the targets are stated)."""
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    """Run the benchmark and print it (on one CPU core, as the targets are stated)."""
     for rate in rates or [8.0, 30.0]:
         print_report(bench_rate(rate, seed=seed, small=small))
