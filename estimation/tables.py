@@ -101,6 +101,31 @@ def _float(cell: str, file: str, row: int, field: str) -> float:
     return value
 
 
+def _data_rows(reader: csv.reader, need: int, file: str) -> list[tuple[int, list[str]]]:
+    """Non-blank rows with their 1-based numbers, each holding at least ``need + 1`` fields."""
+    rows = []
+    for row_number, row in enumerate(reader, start=1):
+        # Blank lines (",,," included) are skipped; the first cell tells most rows apart cheaply.
+        if not row or (not row[0].strip() and not "".join(row).strip()):
+            continue
+        if len(row) <= need:
+            raise InputError(f"has {len(row)} fields, expected at least {need + 1}", file=file, row=row_number)
+        rows.append((row_number, row))
+    return rows
+
+
+def _numbers(rows: list[tuple[int, list[str]]], index: int, field: str, file: str) -> np.ndarray:
+    """One column as floats, converted in one call; a bad cell is then found and named."""
+    try:
+        values = np.array([row[index] for _, row in rows], dtype=float)
+    except ValueError:
+        values = None
+    if values is None or not np.all(np.isfinite(values)):
+        for row_number, row in rows:
+            _float(row[index], file, row_number, field)
+    return values
+
+
 def read_time_series(data: bytes, *, file: str, value_column: str) -> tuple[np.ndarray, np.ndarray]:
     """Read a ``time_s,<value_column>`` CSV (encoder, force plate) with strictly increasing time.
 
@@ -111,23 +136,17 @@ def read_time_series(data: bytes, *, file: str, value_column: str) -> tuple[np.n
     reader = csv.reader(io.StringIO(_text(data, file)))
     columns = _header(reader, ("time_s", value_column), file)
     it, iv = columns["time_s"], columns[value_column]
-    need = max(it, iv)
-    times: list[float] = []
-    values: list[float] = []
-    for row_number, row in enumerate(reader, start=1):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) <= need:
-            raise InputError(f"has {len(row)} fields, expected at least {need + 1}", file=file, row=row_number)
-        t = _float(row[it], file, row_number, "time_s")
-        if times and t <= times[-1]:
-            word = "goes backwards" if t < times[-1] else "repeats"
-            raise InputError(f"time {word} ({t} after {times[-1]})", file=file, row=row_number, field="time_s")
-        times.append(t)
-        values.append(_float(row[iv], file, row_number, value_column))
+    rows = _data_rows(reader, max(it, iv), file)
+    times = _numbers(rows, it, "time_s", file)
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if bad.size:
+        k = int(bad[0]) + 1
+        word = "goes backwards" if times[k] < times[k - 1] else "repeats"
+        raise InputError(f"time {word} ({times[k]} after {times[k - 1]})", file=file, row=rows[k][0], field="time_s")
+    values = _numbers(rows, iv, value_column, file)
     if len(times) < 2:
         raise InputError(f"needs at least two data rows, found {len(times)}", file=file)
-    return np.asarray(times), np.asarray(values)
+    return times, values
 
 
 def read_frame_times(data: bytes, *, file: str) -> np.ndarray:
@@ -179,12 +198,8 @@ def read_keypoints_csv(data: bytes, *, file: str, views: tuple[str, ...]) -> Key
     it, ivw, ij, ix, iy, ic = (columns[k] for k in ("time_s", "view", "joint", "x_px", "y_px", "confidence"))
     need = max(it, ivw, ij, ix, iy, ic)
     view_index = {v: i for i, v in enumerate(views)}
-    records: list[tuple[int, int, int, float, float, float]] = []
-    for row_number, row in enumerate(reader, start=1):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) <= need:
-            raise InputError(f"has {len(row)} fields, expected at least {need + 1}", file=file, row=row_number)
+    rows, joints, view_of = [], [], []
+    for row_number, row in _data_rows(reader, need, file):
         joint = JOINT_INDEX.get(row[ij].strip())
         if joint is None:
             continue
@@ -196,28 +211,25 @@ def read_keypoints_csv(data: bytes, *, file: str, views: tuple[str, ...]) -> Key
                 row=row_number,
                 field="view",
             )
-        t = _float(row[it], file, row_number, "time_s")
-        x_cell, y_cell, c_cell = row[ix].strip(), row[iy].strip(), row[ic].strip()
-        if not x_cell or not y_cell:
+        if not row[ix].strip() or not row[iy].strip():
             continue
-        conf = _float(c_cell, file, row_number, "confidence") if c_cell else 1.0
-        if not 0.0 <= conf <= 1.0:
-            raise InputError(f"must be between 0 and 1, got {conf}", file=file, row=row_number, field="confidence")
-        if conf == 0.0:
-            continue
-        records.append(
-            (
-                round(t * 1000.0),
-                view,
-                joint,
-                _float(x_cell, file, row_number, "x_px"),
-                _float(y_cell, file, row_number, "y_px"),
-                conf,
-            )
-        )
-    if not records:
+        if not row[ic].strip():
+            row = [*row[:ic], "1", *row[ic + 1 :]]  # no confidence given: a plain detection
+        rows.append((row_number, row))
+        joints.append(joint)
+        view_of.append(view)
+    times = _numbers(rows, it, "time_s", file)
+    conf = _numbers(rows, ic, "confidence", file)
+    outside = np.flatnonzero((conf < 0.0) | (conf > 1.0))
+    if outside.size:
+        k = int(outside[0])
+        raise InputError(f"must be between 0 and 1, got {conf[k]}", file=file, row=rows[k][0], field="confidence")
+    x, y = _numbers(rows, ix, "x_px", file), _numbers(rows, iy, "y_px", file)
+    detected = conf > 0.0
+    records = np.column_stack([np.round(times * 1000.0), view_of, joints, x, y, conf])[detected] if rows else []
+    if len(records) == 0:
         raise InputError("holds no detection of a known joint", file=file)
-    table = np.asarray(records, dtype=float)
+    table = records
     frame_ms, frame_of_row = np.unique(table[:, 0].astype(np.int64), return_inverse=True)
     arrays = {v: np.full((frame_ms.size, len(JOINTS), 3), np.nan) for v in views}
     for v, name in enumerate(views):

@@ -146,3 +146,21 @@ def test_it_reads_openpose_body25_and_coco_layouts() -> None:
     assert np.all(np.isnan(arr[2])) and np.all(np.isnan(arr[0, 1]))  # missing person, zero-confidence joint
     with pytest.raises(InputError, match=r"b.json: people\[0\].pose_keypoints_2d"):
         read_openpose_frames([("b.json", b'{"people": [{"pose_keypoints_2d": [1, 2]}]}')])
+
+
+def test_it_skips_blank_rows_but_counts_them_in_row_numbers() -> None:
+    data = b"time_s,force_n\n0,1\n\n,\n1,2\n0.5,3\n"
+    with pytest.raises(InputError, match=r"row 5: time_s: time goes backwards \(0.5 after 1.0\)"):
+        read_time_series(data, file="force_plate.csv", value_column="force_n")
+    kp = read_keypoints_csv(
+        b"time_s,view,joint,x_px,y_px,confidence\n,,,,,\n0.0,left,hip_left,1,2,\n0.0,right,hip_left,3,4,0\n"
+        b"0.0004,left,knee_left,5,6,0.5\n0.1,left,hip_left,,,0.9\n",
+        file="keypoints.csv",
+        views=("left", "right"),
+    )
+    # One frame (times within 1 ms merge); empty confidence counts as 1; confidence 0 and
+    # an empty x are missing detections.
+    np.testing.assert_array_equal(kp.times, [0.0])
+    np.testing.assert_allclose(kp.views["left"][0, 0], [1.0, 2.0, 1.0])
+    np.testing.assert_allclose(kp.views["left"][0, 2], [5.0, 6.0, 0.5])
+    assert np.all(np.isnan(kp.views["right"]))
