@@ -3,7 +3,7 @@
 ``paper``   the reference paper as written (rectify, y-regulate, DLT, PCA plane,
             distance from the start, moving average, eq. 3, plain zero crossings).
 ``default`` the project's best (confidence-weighted robust rail-line fit in image
-            space, robust GCV smoothing spline, complete machine model, hysteresis count).
+            space, robust GCV P-spline, complete machine model, peak-prominence count).
 
 A trial's own encoder and force plate never enter its estimate: they are read only by
 :func:`build_result`'s scoring.
@@ -33,8 +33,11 @@ from .tables import JOINT_INDEX
 
 METHODS = ("paper", "default")
 RESULT_FORMAT = "aclpress-result/1"
-#: Hysteresis of the default method's repetition counter, as a fraction of the set's range.
-HYSTERESIS_FRACTION = 0.15
+#: Prominence a peak needs to count as a repetition in the default method (fraction of the
+#: set's 5-95 % range): a catch-and-push of a few centimetres is not a repetition, an
+#: incomplete one (half the range or more) is. 0.25 counted every trial of the seed-1, seed-7
+#: and seed-2018 small cohorts right; 0.33 and 0.45 each missed one to three.
+MIN_PROMINENCE_FRACTION = 0.25
 MIN_FRAMES = 8
 
 
@@ -252,8 +255,8 @@ def _clean(value: Any) -> Any:
 
 
 def _count(kin_method: str, displacement: np.ndarray) -> int:
-    hysteresis = 0.0 if kin_method == "paper" else HYSTERESIS_FRACTION
-    return count_repetitions(displacement, hysteresis_fraction=hysteresis)
+    prominence = None if kin_method == "paper" else MIN_PROMINENCE_FRACTION
+    return count_repetitions(displacement, min_prominence_fraction=prominence)
 
 
 def _repetitions(
@@ -265,6 +268,7 @@ def _repetitions(
         track.velocity_mps,
         force_n=force,
         force_to_rail=math.cos(machine.alpha + machine.beta),
+        min_prominence_fraction=MIN_PROMINENCE_FRACTION,
     )
     out = []
     for rep in reps:

@@ -2,10 +2,11 @@
 
 The paper (Kim et al. 2018, sec. III-E) zero-centres the smoothed displacement within the
 window of interest and counts zero crossings with negative slope (:func:`count_repetitions`
-with ``hysteresis=0``). A crossing is a threshold test, so noise near the mean makes
-one return count twice; the ``default`` method adds hysteresis (a Schmitt trigger):
-a return counts only once the signal has risen above ``+h`` since the last count and then
-falls below ``-h``. Percent symmetry is eq. 4.
+without a prominence). A crossing of the mean is a threshold in the middle of the motion:
+a stutter on the way down crosses it twice, and an incomplete last repetition may not
+reach it. The ``default`` method counts full-extension peaks by their prominence instead
+(a peak must stand a quarter of the set's range above its troughs), which puts the decision
+far from both. Percent symmetry is eq. 4.
 """
 
 from __future__ import annotations
@@ -14,48 +15,50 @@ import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.signal import find_peaks
 
 #: Flags a therapist looks for (the paper's Discussion: control, breaks, slamming, hyper-extension).
 FLAGS = ("break", "incomplete", "slam", "hyperextension")
 
 
-def _crossings(x: np.ndarray, hysteresis: float) -> np.ndarray:
-    """Indices ``i`` where the centred signal counts a downward crossing between samples i and i+1."""
-    if hysteresis <= 0:
-        return np.flatnonzero((x[:-1] > 0) & (x[1:] <= 0))
-    found = []
-    armed = False
-    below_at = None
-    for i, value in enumerate(x):
-        if value > hysteresis:
-            armed = True
-            below_at = None
-        elif armed and value <= 0 and below_at is None:
-            below_at = i - 1
-        if armed and value < -hysteresis:
-            found.append(below_at if below_at is not None else i - 1)
-            armed = False
-            below_at = None
-    return np.asarray(found, dtype=int)
+def _downward_crossings(x: np.ndarray) -> np.ndarray:
+    """Indices ``i`` where the centred signal crosses zero downwards between samples i and i+1."""
+    return np.flatnonzero((x[:-1] > 0) & (x[1:] <= 0))
 
 
-def count_repetitions(displacement: np.ndarray, *, hysteresis_fraction: float = 0.0) -> int:
+def repetition_peaks(x: np.ndarray, *, min_prominence_fraction: float) -> np.ndarray:
+    """Indices of the full-extension peaks whose prominence is at least a fraction of the 5-95 % range.
+
+    Prominence (``scipy.signal.find_peaks``) is how far a peak stands above the higher of
+    the two troughs that separate it from higher ground; a peak at the very end of the
+    series with no return after it has little prominence and is not a repetition.
+    """
+    low, high = np.percentile(x, [5, 95])
+    if high <= low:
+        return np.zeros(0, dtype=int)
+    peaks, _ = find_peaks(x, prominence=min_prominence_fraction * (high - low))
+    return peaks
+
+
+def count_repetitions(displacement: np.ndarray, *, min_prominence_fraction: float | None = None) -> int:
     """Repetitions in a displacement series already cut to the window of interest.
 
     Parameters
     ----------
     displacement : ndarray
         Smoothed displacement samples in time order (``nan`` are dropped).
-    hysteresis_fraction : float
-        ``h`` as a fraction of the signal's 5-95 % range; 0 is the paper's plain count.
+    min_prominence_fraction : float, optional
+        ``None``: the paper's count of downward crossings of the mean. A number: count the
+        peaks at least this prominent, as a fraction of the 5-95 % range (the default
+        method's counter).
     """
     x = np.asarray(displacement, dtype=float)
     x = x[np.isfinite(x)]
     if x.size < 2:
         return 0
-    centred = x - x.mean()
-    low, high = np.percentile(centred, [5, 95])
-    return int(_crossings(centred, hysteresis_fraction * (high - low)).size)
+    if min_prominence_fraction is None:
+        return int(_downward_crossings(x - x.mean()).size)
+    return int(repetition_peaks(x, min_prominence_fraction=min_prominence_fraction).size)
 
 
 def percent_symmetry(reps_right: float | None, reps_left: float | None) -> float | None:
@@ -104,15 +107,15 @@ def repetition_table(
     *,
     force_n: np.ndarray | None = None,
     force_to_rail: float = 1.0,
-    hysteresis_fraction: float = 0.1,
+    min_prominence_fraction: float = 0.25,
     break_s: float = 1.5,
     incomplete_fraction: float = 0.85,
     slam_ratio: float = 1.6,
 ) -> list[Repetition]:
     """Split a set into repetitions and flag the ones a therapist would look at.
 
-    Each repetition runs from the trough before a rise to the trough after the return
-    (found with the same hysteresis as :func:`count_repetitions`).
+    Each repetition runs from the trough before a peak found by :func:`repetition_peaks`
+    to the trough after it.
 
     Flags
     -----
@@ -133,22 +136,18 @@ def repetition_table(
     v = np.asarray(velocity, dtype=float)
     if x.size < 4 or not np.all(np.isfinite(x)):
         return []
-    centred = x - x.mean()
-    low, high = np.percentile(centred, [5, 95])
-    downs = _crossings(centred, hysteresis_fraction * (high - low))
-    if downs.size == 0:
+    peaks = repetition_peaks(x, min_prominence_fraction=min_prominence_fraction)
+    if peaks.size == 0:
         return []
-    # Troughs: the minimum between consecutive downward crossings (and before the first).
-    bounds = np.concatenate([[0], downs, [x.size - 1]])
+    low, high = np.percentile(x, [5, 95])
+    # Troughs: the minimum before the first peak, between peaks, and after the last.
+    bounds = np.concatenate([[0], peaks, [x.size - 1]])
     troughs = [int(bounds[k] + np.argmin(x[bounds[k] : bounds[k + 1] + 1])) for k in range(bounds.size - 1)]
     tolerance = 0.02 * float(high - low)
     reps: list[Repetition] = []
     returns: list[float] = []
-    for k in range(len(downs)):
+    for k, peak in enumerate(peaks):
         a, b = troughs[k], troughs[k + 1]
-        if b <= a + 1:
-            continue
-        peak = a + int(np.argmax(x[a : b + 1]))
         # The push starts where the signal leaves the trough, the return ends where it gets back.
         start = a + int(np.flatnonzero(x[a : peak + 1] <= x[a] + tolerance)[-1])
         end = peak + int(np.flatnonzero(x[peak : b + 1] <= x[b] + tolerance)[0])

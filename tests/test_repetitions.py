@@ -17,15 +17,15 @@ def _cycles(count: int, *, rate: float = 20.0, period: float = 2.5) -> tuple[np.
 def test_it_counts_one_negative_crossing_per_cycle(count: int) -> None:
     _, x = _cycles(count)
     assert count_repetitions(x) == count
-    assert count_repetitions(x, hysteresis_fraction=0.15) == count
+    assert count_repetitions(x, min_prominence_fraction=0.25) == count
 
 
 def test_it_counts_nothing_in_a_constant_signal() -> None:
     assert count_repetitions(np.full(100, 0.3)) == 0
-    assert count_repetitions(np.full(100, 0.3), hysteresis_fraction=0.15) == 0
+    assert count_repetitions(np.full(100, 0.3), min_prominence_fraction=0.25) == 0
 
 
-def test_hysteresis_ignores_noise_that_double_counts_plain_crossings() -> None:
+def test_prominence_ignores_a_stutter_that_double_counts_plain_crossings() -> None:
     t, x = _cycles(10)
     wobble = x.copy()
     # A hesitation at the mean on every return: plain zero crossings count it twice.
@@ -33,7 +33,15 @@ def test_hysteresis_ignores_noise_that_double_counts_plain_crossings() -> None:
         near = (t > k * 2.5 + 1.85) & (t < k * 2.5 + 2.0)
         wobble[near] = 0.2 + 0.01 * np.sin(40 * t[near])
     assert count_repetitions(wobble) > 10
-    assert count_repetitions(wobble, hysteresis_fraction=0.15) == 10
+    assert count_repetitions(wobble, min_prominence_fraction=0.25) == 10
+
+
+def test_prominence_counts_an_incomplete_repetition_that_misses_the_mean() -> None:
+    t, x = _cycles(6)
+    last = t > 5 * 2.5
+    x[last] *= 0.4  # the sixth push reaches 40 % of the range: below the set's mean
+    assert count_repetitions(x) == 5
+    assert count_repetitions(x, min_prominence_fraction=0.25) == 6
 
 
 def test_it_computes_percent_symmetry_as_equation_4() -> None:
