@@ -21,7 +21,7 @@ from .bundle import TrialData, load_bundle
 from .errors import InputError
 from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .machine import Machine
-from .pipeline import METHODS, Kinematics, build_result, estimate_kinematics, measure
+from .pipeline import METHODS, Kinematics, Measured, build_result, estimate_kinematics, measure
 from .repetitions import percent_symmetry
 from .scoring import nrmse
 from .trends import trend_document
@@ -39,6 +39,7 @@ class CohortTrial:
     patient: str
     data: TrialData | None = None
     kinematics: Kinematics | None = None
+    measured: Measured | None = None
     result: dict[str, Any] | None = None
     error: str | None = None
 
@@ -101,7 +102,7 @@ def _leave_one_patient_out(trials: list[CohortTrial]) -> dict[str, Machine]:
     for trial in trials:
         if trial.kinematics is None or trial.data.force_plate is None:
             continue
-        measured = measure(trial.kinematics, trial.data)
+        measured = trial.measured
         t = trial.data.trial
         if measured is None or measured.force_n is None or t.patient_mass_kg is None or t.weight_mass_kg is None:
             continue
@@ -213,6 +214,7 @@ def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool
             continue
         try:
             trial.kinematics = estimate_kinematics(trial.data, method=method)
+            trial.measured = measure(trial.kinematics, trial.data)
         except InputError as exc:
             trial.error = str(exc)
     fitted = _leave_one_patient_out(trials) if method == "default" and fit_machine else {}
@@ -227,7 +229,7 @@ def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool
                     viscous_ns_per_m=f.viscous_ns_per_m,
                     moving_mass_fraction=f.moving_mass_fraction,
                 )
-            trial.result = build_result(trial.data, trial.kinematics, machine=machine)
+            trial.result = build_result(trial.data, trial.kinematics, machine=machine, measured=trial.measured)
     root = Path(folder)
     return {
         "format": RESULT_FORMAT,

@@ -284,12 +284,18 @@ def _repetitions(
     return out
 
 
-def build_result(data: TrialData, kin: Kinematics, *, machine: Machine | None = None) -> dict[str, Any]:
-    """The result document of ``docs/formats.md`` for one trial."""
+def build_result(
+    data: TrialData, kin: Kinematics, *, machine: Machine | None = None, measured: Measured | None = None
+) -> dict[str, Any]:
+    """The result document of ``docs/formats.md`` for one trial.
+
+    ``measured`` is :func:`measure`'s output when the caller already has it (the cohort
+    run needs it for the machine fit first); it is computed here otherwise.
+    """
     machine = machine or data.trial.machine
     track = kin.track
     force = estimate_force(kin, data, machine=machine)
-    measured = measure(kin, data)
+    measured = measured if measured is not None else measure(kin, data)
     reps_est = _count(kin.method, track.smoothed_m)
     reps_meas = None
     meas_x = meas_f = None
