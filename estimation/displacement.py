@@ -193,8 +193,10 @@ def rail_displacement(
             weights = conf * tukey_weights(np.nan_to_num(residual, nan=np.inf) / scale)
     inliers = weights > 0
     position[information <= 0] = np.nan
-    first = np.flatnonzero(np.isfinite(position))
-    if first.size and np.nanmedian(position - position[first[0]]) < 0:
+    # The trial starts at rest at the bottom, so positions rise from the start. The start is
+    # the median of the first five usable frames: one noisy first frame flipped a hip's sign.
+    first = np.flatnonzero(np.isfinite(position))[:5]
+    if first.size and np.nanmedian(position - np.median(position[first])) < 0:
         direction, position = -direction, -position
     rotation, translation = world_to_first
     origin, direction = rotation.T @ (origin - translation), rotation.T @ direction
@@ -205,3 +207,31 @@ def _in_frame(camera: Camera, rotation: np.ndarray, translation: np.ndarray) -> 
     """``camera`` re-expressed in the frame ``X' = rotation X + translation``."""
     new_rotation = camera.rotation @ rotation.T
     return replace(camera, rotation=new_rotation, translation=camera.translation - new_rotation @ translation)
+
+
+def merge_rail_fits(fits: list[RailFit]) -> tuple[np.ndarray, np.ndarray]:
+    """One position track from several keypoints that ride the sled (e.g. both hips).
+
+    Each fit's positions are oriented along the first fit's direction and shifted so that
+    their median difference from the first fit's is zero (each line has its own origin),
+    then every frame averages the fits weighted by their information, and the informations add.
+
+    Returns
+    -------
+    position, information : ndarray, shape (n,)
+    """
+    reference = fits[0].position
+    shifted, weights = [], []
+    for fit in fits:
+        # Every keypoint rides the same rail: one direction for all.
+        position = fit.position if fit.direction @ fits[0].direction >= 0 else -fit.position
+        offset = np.nanmedian(position - reference) if fit is not fits[0] else 0.0
+        position = position - (offset if np.isfinite(offset) else 0.0)
+        usable = np.isfinite(position) & (fit.information > 0)
+        shifted.append(np.where(usable, position, 0.0))
+        weights.append(np.where(usable, fit.information, 0.0))
+    weight = np.sum(weights, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        position = np.sum(np.multiply(shifted, weights), axis=0) / weight
+    position[weight <= 0] = np.nan
+    return position, weight

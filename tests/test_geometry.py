@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from estimation.calibration import Camera
-from estimation.displacement import plane_displacement, rail_displacement
+from estimation.displacement import RailFit, merge_rail_fits, plane_displacement, rail_displacement
 from estimation.geometry import (
     project_points,
     rectify_stereo,
@@ -156,3 +156,16 @@ def test_it_recovers_rail_displacement_from_noisy_views() -> None:
     assert ok.sum() > 0.95 * n
     assert np.sqrt(np.mean(error**2)) < 0.012
     assert not fit.inliers[0, 5::25].any()
+
+
+def test_merge_puts_both_hips_on_one_direction_and_origin() -> None:
+    s = 0.2 * (1 - np.cos(np.linspace(0, 6 * np.pi, 60)))
+    d = np.array([-0.96, -0.26, 0.0])
+    left = RailFit(s + 1.0, np.full(60, 2.0), np.zeros(3), d, np.ones((2, 60), bool), np.zeros((2, 60)))
+    right_pos = -(s + 5.0)  # fitted with the opposite direction and another origin
+    right_pos[10] = np.nan
+    right = RailFit(right_pos, np.full(60, 1.0), np.zeros(3), -d, np.ones((2, 60), bool), np.zeros((2, 60)))
+    position, information = merge_rail_fits([left, right])
+    # Regression: a hip whose sign came out flipped used to be averaged in reversed.
+    assert_allclose(position, s + 1.0, atol=1e-12)
+    assert_allclose(information[[0, 10]], [3.0, 2.0])
