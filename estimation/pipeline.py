@@ -39,6 +39,9 @@ RESULT_FORMAT = "aclpress-result/1"
 #: and seed-2018 small cohorts right; 0.33 and 0.45 each missed one to three.
 MIN_PROMINENCE_FRACTION = 0.25
 MIN_FRAMES = 8
+#: Knee angle at full extension beyond which a repetition is flagged: any extension past straight.
+#: On the seed-2018 cohort, normal trials peak at 157-165 degrees and hyper-extended ones at 183-187.
+HYPEREXTENSION_DEG = 180.0
 
 
 @dataclass(frozen=True)
@@ -309,8 +312,11 @@ def _repetitions(
             peak_time = track.time_s[in_rep][np.argmax(track.smoothed_m[in_rep])]
             near = (np.abs(kin.frame_times - peak_time) <= 0.3) & np.isfinite(angles)
             if near.any():
-                rep.knee_angle_deg = float(np.median(angles[near]))
-                if rep.knee_angle_deg > 185.0:
+                # The second largest angle near full extension: two frames must agree, so one
+                # mis-detected knee does not flag (seed-2018 cohort: 16 of 20 hyper-extended
+                # trials flagged, none of 485 others; the median found 12, the maximum gave 39 false flags).
+                rep.knee_angle_deg = float(np.sort(angles[near])[-2] if near.sum() > 1 else angles[near][0])
+                if rep.knee_angle_deg > HYPEREXTENSION_DEG:
                     rep.flags.append("hyperextension")
         out.append(rep.to_dict())
     return out

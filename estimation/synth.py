@@ -231,8 +231,12 @@ def _body(
     thigh_m: float,
     shank_m: float,
     hyperextends: bool,
-) -> dict[str, np.ndarray]:
-    """3-D joint positions (camera frame) for sled displacements ``x``; the working leg's foot is on the plate."""
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """3-D joint positions (camera frame) for sled displacements ``x``; the working leg's foot is on the plate.
+
+    Returns the joints and, per frame, whether the working knee is hyper-extended (a
+    patient who ``hyperextends`` does so once the leg is within 1.5 % of straight).
+    """
     hip_mid = hip_start + np.outer(x, rail)
     lateral = to_camera[:, 2]  # machine Z (away from the camera) in camera coordinates
     up = to_camera @ np.array([0.0, 1.0, 0.0])
@@ -244,6 +248,7 @@ def _body(
     in_plane = np.cross(sagittal_normal, towards_plate)
     ankle_dir = math.cos(tilt) * towards_plate + math.sin(tilt) * in_plane * np.sign(in_plane @ up)
     joints = {}
+    hyperextended = np.zeros(x.size, dtype=bool)
     for side, sign in (("left", -1.0), ("right", 1.0)):
         offset = sign * 0.09 * sagittal_normal
         hip = hip_mid + offset
@@ -259,14 +264,14 @@ def _body(
         bend = np.cross(span / dist, sagittal_normal)
         bend *= np.sign(np.sum(bend * up, axis=1, keepdims=True) + 1e-12)
         if hyperextends and side == leg:
-            straight = dist[:, 0] > 0.985 * (thigh_m + shank_m)
-            height[straight] = -0.02
+            hyperextended = dist[:, 0] > 0.985 * (thigh_m + shank_m)
+            height[hyperextended] = -0.02
         knee = hip + span / dist * along + bend * height
         joints[f"hip_{side}"] = hip
         joints[f"knee_{side}"] = knee
         joints[f"ankle_{side}"] = ankle
         joints[f"shoulder_{side}"] = hip - 0.5 * towards_plate + 0.25 * up + 0.08 * offset
-    return joints
+    return joints, hyperextended
 
 
 def _observe(
@@ -377,7 +382,7 @@ def generate_trial(
     capture = times + rng.normal(0, 0.003, times.size)
     x_cam = np.interp(capture, plan.time_s, plan.displacement_m)
     hyper = bool(rng.random() < 0.05)
-    joints = _body(
+    joints, hyperextended = _body(
         x_cam,
         rail=rail,
         hip_start=hip_start,
@@ -439,7 +444,7 @@ def generate_trial(
         "reps": plan.reps,
         "flags": plan.flags,
         "clock_offset_s": offset,
-        "hyperextension": hyper,
+        "hyperextension": bool(hyperextended.any()),
         "lost_track_s": list(lost) if lost else None,
         "capacity": capacity,
     }

@@ -12,6 +12,11 @@ import numpy as np
 import pytest
 
 from estimation import InputError, run_trial
+from estimation.bundle import Trial, TrialData
+from estimation.geometry import project_points
+from estimation.pipeline import _knee_angles
+from estimation.tables import JOINT_INDEX, JOINTS, Keypoints
+from tests.conftest import make_rig
 
 TRUTH_KEYS = ("displacement", "force", "reps", "peak_force_n", "clock_offset_s", "accuracy", "quality")
 
@@ -100,3 +105,25 @@ def test_repetition_counts_match_the_encoder_on_most_trials(small_cohort: Path) 
     errors = [run_trial(small_cohort / rel)["reps"] for rel in list(truth)[:12]]
     exact = np.mean([r["estimated"] == r["measured"] for r in errors])
     assert exact >= 0.9
+
+
+def test_knee_angle_reads_beyond_180_degrees_when_the_knee_bends_backwards() -> None:
+    cams = make_rig()
+    n = 20
+    hip = np.tile([0.0, 0.0, 4.0], (n, 1))
+    ankle = np.tile([0.8, 0.0, 4.0], (n, 1))
+    # Knee above the hip-ankle line (camera y points down) at first, then 3 cm past it.
+    lift = np.where(np.arange(n) < 12, -0.4, 0.03)
+    knee = np.column_stack([np.full(n, 0.4), lift, np.full(n, 4.0)])
+    views = {}
+    for cam in cams:
+        arr = np.full((n, len(JOINTS), 3), np.nan)
+        for name, points in (("hip_left", hip), ("knee_left", knee), ("ankle_left", ankle)):
+            arr[:, JOINT_INDEX[name], :2] = project_points(cam, points)
+            arr[:, JOINT_INDEX[name], 2] = 0.9
+        views[cam.name] = arr
+    data = TrialData(Trial(leg="left"), cams, Keypoints(np.arange(n) / 8.0, views), None, None)
+    angles = _knee_angles(data)
+    # Flexed: 2 * atan(0.4 / 0.4) = 90 degrees; past straight: 360 - 2 * (90 - atan(0.03 / 0.4)).
+    np.testing.assert_allclose(angles[:12], 90.0, atol=0.5)  # lens distortion, undone to ~1e-3 px
+    np.testing.assert_allclose(angles[12:], 180.0 + 2 * np.degrees(np.arctan(0.03 / 0.4)), atol=0.5)
