@@ -38,6 +38,8 @@ RESULT_FORMAT = "aclpress-result/1"
 #: incomplete one (half the range or more) is. 0.25 counted every trial of the seed-1, seed-7
 #: and seed-2018 small cohorts right; 0.33 and 0.45 each missed one to three.
 MIN_PROMINENCE_FRACTION = 0.25
+#: ... and at least this much sled travel (m): jitter of a motionless sled is no repetition.
+MIN_PROMINENCE_M = 0.05
 MIN_FRAMES = 8
 #: Knee angle at full extension beyond which a repetition is flagged: any extension past straight.
 #: On the seed-2018 cohort, normal trials peak at 157-165 degrees and hyper-extended ones at 183-187.
@@ -290,8 +292,11 @@ def _clean(value: Any) -> Any:
 
 
 def _count(kin_method: str, displacement: np.ndarray) -> int:
-    prominence = None if kin_method == "paper" else MIN_PROMINENCE_FRACTION
-    return count_repetitions(displacement, min_prominence_fraction=prominence)
+    if kin_method == "paper":
+        return count_repetitions(displacement)
+    return count_repetitions(
+        displacement, min_prominence_fraction=MIN_PROMINENCE_FRACTION, min_prominence_m=MIN_PROMINENCE_M
+    )
 
 
 def _repetitions(
@@ -304,6 +309,7 @@ def _repetitions(
         force_n=force,
         force_to_rail=math.cos(machine.alpha + machine.beta),
         min_prominence_fraction=MIN_PROMINENCE_FRACTION,
+        min_prominence_m=MIN_PROMINENCE_M,
     )
     out = []
     for rep in reps:

@@ -26,21 +26,27 @@ def _downward_crossings(x: np.ndarray) -> np.ndarray:
     return np.flatnonzero((x[:-1] > 0) & (x[1:] <= 0))
 
 
-def repetition_peaks(x: np.ndarray, *, min_prominence_fraction: float) -> np.ndarray:
-    """Indices of the full-extension peaks whose prominence is at least a fraction of the 5-95 % range.
+def repetition_peaks(x: np.ndarray, *, min_prominence_fraction: float, min_prominence_m: float = 0.0) -> np.ndarray:
+    """Indices of the full-extension peaks at least as prominent as a fraction of the 5-95 % range.
+
+    ``min_prominence_m`` is an absolute floor, so that jitter on a motionless sled is not
+    a set of tiny repetitions.
 
     Prominence (``scipy.signal.find_peaks``) is how far a peak stands above the higher of
     the two troughs that separate it from higher ground; a peak at the very end of the
     series with no return after it has little prominence and is not a repetition.
     """
     low, high = np.percentile(x, [5, 95])
-    if high <= low:
+    threshold = max(min_prominence_fraction * (high - low), min_prominence_m)
+    if threshold <= 0:
         return np.zeros(0, dtype=int)
-    peaks, _ = find_peaks(x, prominence=min_prominence_fraction * (high - low))
+    peaks, _ = find_peaks(x, prominence=threshold)
     return peaks
 
 
-def count_repetitions(displacement: np.ndarray, *, min_prominence_fraction: float | None = None) -> int:
+def count_repetitions(
+    displacement: np.ndarray, *, min_prominence_fraction: float | None = None, min_prominence_m: float = 0.0
+) -> int:
     """Repetitions in a displacement series already cut to the window of interest.
 
     Parameters
@@ -51,6 +57,8 @@ def count_repetitions(displacement: np.ndarray, *, min_prominence_fraction: floa
         ``None``: the paper's count of downward crossings of the mean. A number: count the
         peaks at least this prominent, as a fraction of the 5-95 % range (the default
         method's counter).
+    min_prominence_m : float
+        With ``min_prominence_fraction``: the absolute floor of :func:`repetition_peaks`.
     """
     x = np.asarray(displacement, dtype=float)
     x = x[np.isfinite(x)]
@@ -58,7 +66,8 @@ def count_repetitions(displacement: np.ndarray, *, min_prominence_fraction: floa
         return 0
     if min_prominence_fraction is None:
         return int(_downward_crossings(x - x.mean()).size)
-    return int(repetition_peaks(x, min_prominence_fraction=min_prominence_fraction).size)
+    peaks = repetition_peaks(x, min_prominence_fraction=min_prominence_fraction, min_prominence_m=min_prominence_m)
+    return int(peaks.size)
 
 
 def percent_symmetry(reps_right: float | None, reps_left: float | None) -> float | None:
@@ -108,6 +117,7 @@ def repetition_table(
     force_n: np.ndarray | None = None,
     force_to_rail: float = 1.0,
     min_prominence_fraction: float = 0.25,
+    min_prominence_m: float = 0.05,
     break_s: float = 1.5,
     incomplete_fraction: float = 0.85,
     slam_ratio: float = 1.6,
@@ -136,7 +146,7 @@ def repetition_table(
     v = np.asarray(velocity, dtype=float)
     if x.size < 4 or not np.all(np.isfinite(x)):
         return []
-    peaks = repetition_peaks(x, min_prominence_fraction=min_prominence_fraction)
+    peaks = repetition_peaks(x, min_prominence_fraction=min_prominence_fraction, min_prominence_m=min_prominence_m)
     if peaks.size == 0:
         return []
     low, high = np.percentile(x, [5, 95])

@@ -127,3 +127,26 @@ def test_knee_angle_reads_beyond_180_degrees_when_the_knee_bends_backwards() -> 
     # Flexed: 2 * atan(0.4 / 0.4) = 90 degrees; past straight: 360 - 2 * (90 - atan(0.03 / 0.4)).
     np.testing.assert_allclose(angles[:12], 90.0, atol=0.5)  # lens distortion, undone to ~1e-3 px
     np.testing.assert_allclose(angles[12:], 180.0 + 2 * np.degrees(np.arctan(0.03 / 0.4)), atol=0.5)
+
+
+def test_a_motionless_trial_gives_zero_repetitions_and_null_errors(small_cohort: Path, tmp_path: Path) -> None:
+    # The default method only: the paper's mean crossings count jitter as repetitions, as written.
+    bundle = tmp_path / "still"
+    shutil.copytree(small_cohort / "C02" / "week01" / "right_50", bundle)
+    rng = np.random.default_rng(0)
+    lines = (bundle / "keypoints.csv").read_text().splitlines()
+    first: dict[tuple[str, str], tuple[float, float]] = {}
+    out = [lines[0]]
+    for line in lines[1:]:
+        t, view, joint, x, y, c = line.split(",")
+        x0, y0 = first.setdefault((view, joint), (float(x), float(y)))
+        out.append(f"{t},{view},{joint},{x0 + rng.normal(0, 1.5):.2f},{y0 + rng.normal(0, 1.5):.2f},{c}")
+    (bundle / "keypoints.csv").write_text("\n".join(out))
+    enc = (bundle / "encoder.csv").read_text().splitlines()
+    (bundle / "encoder.csv").write_text("\n".join([enc[0]] + [f"{r.split(',')[0]},0" for r in enc[1:]]))
+    result = run_trial(bundle)
+    json.dumps(result, allow_nan=False)
+    assert result["reps"] == {"estimated": 0, "measured": 0}
+    assert result["accuracy"]["reps_error"] is None  # 0 of 0: undefined, not 0 %
+    assert result["accuracy"]["displacement_nrmse"] is None  # no measured range to normalise by
+    assert result["repetitions"] == []
