@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimation import InputError, load_bundle
-from estimation.calibration import read_camera_toml, read_zed_conf, write_zed_conf
-from estimation.tables import read_keypoints_csv, read_openpose_frames, read_time_series
+from estimation import InputError, load_bundle, run_trial
+from estimation.calibration import camera_to_toml_table, read_camera_toml, read_zed_conf, write_zed_conf
+from estimation.tables import JOINTS, read_keypoints_csv, read_openpose_frames, read_time_series
 from tests.conftest import make_rig
 
 
@@ -164,3 +164,58 @@ def test_it_skips_blank_rows_but_counts_them_in_row_numbers() -> None:
     np.testing.assert_allclose(kp.views["left"][0, 0], [1.0, 2.0, 1.0])
     np.testing.assert_allclose(kp.views["left"][0, 2], [5.0, 6.0, 0.5])
     assert np.all(np.isnan(kp.views["right"]))
+
+
+def _toml(cameras: list) -> str:
+    """A camera TOML file (JSON arrays and strings are valid TOML values)."""
+    out = []
+    for cam in cameras:
+        out.append(f"[{cam.name}]")
+        for key, value in camera_to_toml_table(cam).items():
+            out.append(f"{key} = {str(value).lower() if isinstance(value, bool) else json.dumps(value)}")
+    return "\n".join(out) + "\n"
+
+
+def test_a_camera_toml_gives_the_same_result_as_the_zed_file(bundle: Path) -> None:
+    zed = run_trial(bundle)
+    cameras = load_bundle(bundle).cameras
+    (bundle / "calibration.toml").write_text(_toml(cameras))
+    _edit_json(bundle, calibration="calibration.toml")
+    toml = run_trial(bundle)
+    # The same cameras through the other reader: identical up to the 8 decimals the ZED file keeps.
+    np.testing.assert_allclose(toml["displacement"]["estimated_m"], zed["displacement"]["estimated_m"], atol=1e-4)
+    assert toml["reps"] == zed["reps"]
+
+
+def test_openpose_folders_give_the_same_result_as_keypoints_csv(bundle: Path) -> None:
+    csv_result = run_trial(bundle)
+    kp = load_bundle(bundle).keypoints
+    body25 = {
+        "hip_left": 12,
+        "hip_right": 9,
+        "knee_left": 13,
+        "knee_right": 10,
+        "ankle_left": 14,
+        "ankle_right": 11,
+        "shoulder_left": 5,
+        "shoulder_right": 2,
+    }
+    lines = ["frame,time_s"]
+    for view, arr in kp.views.items():
+        folder = bundle / f"openpose_{view}"
+        folder.mkdir()
+        for frame in range(kp.times.size):
+            flat = [0.0] * 75
+            for j, name in enumerate(JOINTS):
+                x, y, c = arr[frame, j]
+                if np.isfinite(x):
+                    flat[3 * body25[name] : 3 * body25[name] + 3] = [float(x), float(y), float(c)]
+            doc = {"people": [{"pose_keypoints_2d": flat}]}
+            (folder / f"rec_{frame:012d}_keypoints.json").write_text(json.dumps(doc))
+    lines += [f"{k},{t:.3f}" for k, t in enumerate(kp.times)]
+    (bundle / "frames.csv").write_text("\n".join(lines) + "\n")
+    _edit_json(bundle, keypoints={"left": "openpose_left/", "right": "openpose_right/"}, frame_times="frames.csv")
+    openpose_result = run_trial(bundle)
+    np.testing.assert_allclose(
+        openpose_result["displacement"]["estimated_m"], csv_result["displacement"]["estimated_m"], atol=1e-9
+    )
