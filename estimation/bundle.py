@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+import cv2
 import numpy as np
 
 from .calibration import Camera, load_calibration, parse_calibration
@@ -29,10 +30,12 @@ MAX_UNZIPPED_BYTES = 8 * 1024**3
 class BundleSource:
     """Read access to the members of a bundle folder or zip, by relative name."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, max_bytes: int = MAX_UNZIPPED_BYTES) -> None:
         self.path = Path(path)
+        self.max_bytes = max_bytes
         self._zip: zipfile.ZipFile | None = None
         self._prefix = ""
+        self._extracted = 0
         if self.path.is_dir():
             return
         if not self.path.is_file():
@@ -48,10 +51,8 @@ class BundleSource:
             if (info.external_attr >> 16) & 0o170000 == 0o120000:
                 raise InputError(f"member {info.filename!r} is a symbolic link", file=self.path.name)
             total += info.file_size
-        if total > MAX_UNZIPPED_BYTES:
-            raise InputError(
-                f"decompresses to {total} bytes, over the {MAX_UNZIPPED_BYTES}-byte limit", file=self.path.name
-            )
+        if total > max_bytes:
+            raise InputError(f"decompresses to {total} bytes, over the {max_bytes}-byte limit", file=self.path.name)
         names = {info.filename for info in infos}
         if "trial.json" not in names:
             nested = [n for n in names if PurePosixPath(n).name == "trial.json" and n.count("/") == 1]
@@ -85,6 +86,30 @@ class BundleSource:
             return self._zip.read(self._prefix + name)
         except KeyError:
             raise InputError("is named in trial.json but not in the bundle", file=name) from None
+
+    def read_check(self, name: str) -> None:
+        """That ``name`` exists in the bundle (without reading it: videos are large)."""
+        _check_member_name(name, "trial.json")
+        exists = (self.path / name).is_file() if self._zip is None else (self._prefix + name) in self._zip.namelist()
+        if not exists:
+            raise InputError("is named in trial.json but not in the bundle", file=name)
+
+    def member_names(self) -> list[str]:
+        """Every regular file of a zip bundle, relative to its trial.json."""
+        if self._zip is None:
+            raise ValueError("member_names is for zip bundles")
+        return [
+            n[len(self._prefix) :] for n in self._zip.namelist() if n.startswith(self._prefix) and not n.endswith("/")
+        ]
+
+    def extract_to(self, name: str, target: Path, chunk: int = 1024 * 1024) -> None:
+        """Stream one zip member to ``target``, stopping at the size cap whatever the header claims."""
+        with self._zip.open(self._prefix + name) as src, open(target, "wb") as dst:
+            while block := src.read(chunk):
+                self._extracted += len(block)
+                if self._extracted > self.max_bytes:
+                    raise InputError(f"decompresses beyond the {self.max_bytes}-byte limit", file=self.path.name)
+                dst.write(block)
 
     def list_folder(self, folder: str) -> list[str]:
         """Names of the files directly inside ``folder`` (a relative bundle path), sorted."""
@@ -296,6 +321,68 @@ def load_bundle(
         if trial.force_plate:
             force = read_time_series(source.read(trial.force_plate), file=trial.force_plate, value_column="force_n")
     return TrialData(trial=trial, cameras=cameras, keypoints=keypoints, encoder=encoder, force_plate=force)
+
+
+def video_frame_count(path: Path, *, name: str) -> int:
+    """Frames of a video file as OpenCV's FFmpeg backend reads it; an error if it cannot."""
+    capture = cv2.VideoCapture(str(path))
+    try:
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if capture.isOpened() else 0
+        if count <= 0 and capture.isOpened():
+            ok, _ = capture.read()
+            count = 1 if ok else 0
+    finally:
+        capture.release()
+    if count <= 0:
+        raise InputError("is not a video that OpenCV can read (unknown container or codec, or no frames)", file=name)
+    return count
+
+
+def validate_bundle(folder: Path, *, machine: Machine | None = None, calibration: Path | None = None) -> Trial:
+    """Check every file of an unpacked bundle before anything is stored.
+
+    Like :func:`load_bundle`, and also accepts video without keypoints (videos must open
+    with a frame count), since pose estimation runs later in the worker.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError("is not a bundle folder", file=str(folder))
+    with BundleSource(folder) as source:
+        trial = parse_trial_json(source.read("trial.json"), machine=machine)
+        cameras = _read_calibration(source, trial, calibration)
+        names = {c.name for c in cameras}
+        videos = dict(trial.views or {})
+        if trial.stereo_video:
+            videos["stereo"] = trial.stereo_video
+        for view, video in videos.items():
+            if view != "stereo" and view not in names:
+                raise InputError(f"{view!r} is not a camera of the calibration", file="trial.json", field="views")
+            source.read_check(video)
+            video_frame_count(folder / video, name=video)
+        if trial.keypoints is not None or not videos:
+            _read_keypoints(source, trial, tuple(c.name for c in cameras))
+        elif trial.frame_times:
+            read_frame_times(source.read(trial.frame_times), file=trial.frame_times)
+        if trial.encoder:
+            read_time_series(source.read(trial.encoder), file=trial.encoder, value_column="counts")
+        if trial.force_plate:
+            read_time_series(source.read(trial.force_plate), file=trial.force_plate, value_column="force_n")
+    return trial
+
+
+def extract_bundle(archive: Path, destination: Path, *, max_bytes: int = MAX_UNZIPPED_BYTES) -> Path:
+    """Unpack a bundle zip into ``destination`` safely; returns the folder holding trial.json.
+
+    Member names may not leave the bundle, links are refused, and the declared and the
+    actually written sizes are both capped at ``max_bytes``.
+    """
+    destination = Path(destination)
+    with BundleSource(Path(archive), max_bytes=max_bytes) as source:
+        for name in source.member_names():
+            target = destination / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            source.extract_to(name, target)
+    return destination
 
 
 def _read_calibration(source: BundleSource, trial: Trial, fallback: Path | None) -> list[Camera]:

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import datetime
 import math
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from django.contrib.auth import get_user_model
+from rest_framework.test import APIClient
 
 from estimation.calibration import Camera
 from estimation.synth import CohortSpec, generate_cohort
+from patients.models import Clinic, Machine, Membership, Patient
+from sessions.models import Session
 
 
 def make_rig(*, yaw_deg: float = 0.0, baseline_m: float = 0.12, distortion: bool = True) -> list[Camera]:
@@ -31,3 +37,55 @@ def small_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("cohort")
     generate_cohort(folder, seed=11, spec=CohortSpec.small())
     return folder
+
+
+@pytest.fixture(scope="session")
+def trial_bundle(tmp_path_factory: pytest.TempPathFactory, small_cohort: Path) -> Path:
+    """One synthetic trial bundle folder (P01, week 1, left leg, 50 % body weight)."""
+    return small_cohort / "P01" / "week01" / "left_50"
+
+
+def zip_folder(folder: Path, target: Path) -> Path:
+    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as archive:
+        for path in sorted(folder.rglob("*")):
+            if path.is_file():
+                archive.write(path, path.relative_to(folder).as_posix())
+    return target
+
+
+@pytest.fixture()
+def clinic_world(db):
+    """Personas: an owner and a colleague in clinic A, an outsider in clinic B, with one patient each."""
+    users = get_user_model().objects
+    a, b = Clinic.objects.create(name="Clinic A"), Clinic.objects.create(name="Clinic B")
+    owner = users.create_user("owner", password="owner-pass-1")
+    colleague = users.create_user("colleague", password="colleague-pass-1")
+    outsider = users.create_user("outsider", password="outsider-pass-1")
+    Membership.objects.create(user=owner, clinic=a, role=Membership.ADMIN)
+    Membership.objects.create(user=colleague, clinic=a)
+    Membership.objects.create(user=outsider, clinic=b)
+    machine_a = Machine.objects.create(clinic=a, name="MD-122")
+    patient_a = Patient.objects.create(clinic=a, code="P01", group="aclr", involved_leg="left", mass_kg=78.1)
+    patient_b = Patient.objects.create(clinic=b, code="B01", group="aclr", involved_leg="right", mass_kg=70.0)
+    session_a = Session.objects.create(patient=patient_a, date=datetime.date(2026, 1, 5), week=1)
+    session_b = Session.objects.create(patient=patient_b, date=datetime.date(2026, 1, 5), week=1)
+
+    def client(user=None) -> APIClient:
+        c = APIClient()
+        if user is not None:
+            c.force_authenticate(user)
+        return c
+
+    return {
+        "clinic_a": a,
+        "clinic_b": b,
+        "owner": owner,
+        "colleague": colleague,
+        "outsider": outsider,
+        "machine_a": machine_a,
+        "patient_a": patient_a,
+        "patient_b": patient_b,
+        "session_a": session_a,
+        "session_b": session_b,
+        "client": client,
+    }

@@ -1,0 +1,16 @@
+#!/usr/bin/env python
+"""Django's command-line utility for administrative tasks."""
+
+import os
+import sys
+
+
+def main() -> None:
+    os.environ.setdefault("DJANGO_SETTINGS_MODULE", "aclpress_web.settings")
+    from django.core.management import execute_from_command_line  # noqa: PLC0415 - after the settings default
+
+    execute_from_command_line(sys.argv)
+
+
+if __name__ == "__main__":
+    main()

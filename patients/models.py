@@ -1,0 +1,136 @@
+"""Clinics, their users, leg-press machines and patients (pseudonymous codes only)."""
+
+from __future__ import annotations
+
+import hashlib
+from datetime import date
+
+from django.conf import settings
+from django.core.exceptions import ValidationError
+from django.core.files.base import ContentFile
+from django.core.validators import MaxValueValidator, MinValueValidator, RegexValidator
+from django.db import models
+
+import estimation
+from estimation.calibration import parse_calibration
+
+
+class Clinic(models.Model):
+    name = models.CharField(max_length=200, unique=True)
+    #: Limb symmetry index below which a week is shown as short of return-to-sport (no standard sets it).
+    symmetry_threshold_pct = models.FloatField(default=90.0, validators=[MinValueValidator(0), MaxValueValidator(100)])
+    created = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        ordering = ["name"]
+
+    def __str__(self) -> str:
+        return self.name
+
+
+class Membership(models.Model):
+    THERAPIST = "therapist"
+    ADMIN = "admin"
+    ROLES = [(THERAPIST, "Therapist"), (ADMIN, "Clinic admin")]
+
+    user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="memberships")
+    clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="memberships")
+    role = models.CharField(max_length=20, choices=ROLES, default=THERAPIST)
+
+    class Meta:
+        constraints = [models.UniqueConstraint(fields=["user", "clinic"], name="one_membership_per_clinic")]
+
+    def __str__(self) -> str:
+        return f"{self.user} at {self.clinic} ({self.role})"
+
+
+def clinic_ids(user) -> list[int]:
+    """The clinics whose data ``user`` may see (none for an anonymous user)."""
+    if user is None or not user.is_authenticated:
+        return []
+    return list(Membership.objects.filter(user=user).values_list("clinic_id", flat=True))
+
+
+def calibration_path(instance: Machine, filename: str) -> str:
+    return f"clinic-{instance.clinic_id}/machines/calibration-{date.today():%Y%m%d}-{filename}"
+
+
+class Machine(models.Model):
+    """A leg-press profile: the ``machine`` block of trial.json plus the camera's current calibration."""
+
+    clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="machines")
+    name = models.CharField(max_length=200)
+    sled_mass_kg = models.FloatField(default=32.0, validators=[MinValueValidator(0.1)])
+    pulley_inertia_kgm2 = models.FloatField(default=0.015, validators=[MinValueValidator(0)])
+    r1_m = models.FloatField(default=0.045, validators=[MinValueValidator(0.001)])
+    r2_m = models.FloatField(default=0.09, validators=[MinValueValidator(0.001)])
+    alpha_deg = models.FloatField(default=20.0, validators=[MinValueValidator(-80), MaxValueValidator(80)])
+    beta_deg = models.FloatField(default=15.0, validators=[MinValueValidator(-80), MaxValueValidator(80)])
+    encoder_counts_per_rev = models.FloatField(default=40000.0, validators=[MinValueValidator(1)])
+    friction_n = models.FloatField(default=0.0, validators=[MinValueValidator(0)])
+    viscous_ns_per_m = models.FloatField(default=0.0, validators=[MinValueValidator(0)])
+    moving_mass_fraction = models.FloatField(default=1.0, validators=[MinValueValidator(0), MaxValueValidator(1.5)])
+    calibration = models.FileField(upload_to=calibration_path, blank=True)
+    calibration_sha256 = models.CharField(max_length=64, blank=True, editable=False)
+
+    class Meta:
+        ordering = ["name"]
+        constraints = [models.UniqueConstraint(fields=["clinic", "name"], name="machine_name_unique_in_clinic")]
+
+    def __str__(self) -> str:
+        return self.name
+
+    def as_estimation_machine(self) -> estimation.Machine:
+        """The stored profile as the estimation core's :class:`~estimation.Machine`."""
+        return estimation.Machine(
+            name=self.name,
+            sled_mass_kg=self.sled_mass_kg,
+            pulley_inertia_kgm2=self.pulley_inertia_kgm2,
+            r1_m=self.r1_m,
+            r2_m=self.r2_m,
+            alpha_deg=self.alpha_deg,
+            beta_deg=self.beta_deg,
+            encoder_counts_per_rev=self.encoder_counts_per_rev,
+            friction_n=self.friction_n,
+            viscous_ns_per_m=self.viscous_ns_per_m,
+            moving_mass_fraction=self.moving_mass_fraction,
+        )
+
+    def set_calibration(self, name: str, data: bytes) -> None:
+        """Store a new calibration file (validated by the estimation core's reader first)."""
+        parse_calibration(data, name=name)
+        self.calibration.save(name, ContentFile(data), save=False)
+        self.calibration_sha256 = hashlib.sha256(data).hexdigest()
+
+
+class Patient(models.Model):
+    GROUPS = [("aclr", "ACL reconstruction"), ("control", "Control")]
+    LEGS = [("left", "Left"), ("right", "Right")]
+    SEXES = [("female", "Female"), ("male", "Male"), ("other", "Other"), ("unknown", "Not recorded")]
+
+    clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="patients")
+    code = models.CharField(
+        max_length=40,
+        validators=[RegexValidator(r"^[A-Za-z0-9_.-]+$", "a pseudonymous code: letters, digits, . _ - only")],
+        help_text="Pseudonymous code, unique in the clinic. Never a name.",
+    )
+    group = models.CharField(max_length=10, choices=GROUPS, default="aclr")
+    sex = models.CharField(max_length=10, choices=SEXES, default="unknown")
+    birth_year = models.PositiveIntegerField(null=True, blank=True, validators=[MinValueValidator(1900)])
+    height_m = models.FloatField(null=True, blank=True, validators=[MinValueValidator(0.5), MaxValueValidator(2.5)])
+    mass_kg = models.FloatField(null=True, blank=True, validators=[MinValueValidator(10), MaxValueValidator(400)])
+    involved_leg = models.CharField(max_length=5, choices=LEGS, null=True, blank=True)
+    surgery_date = models.DateField(null=True, blank=True)
+    created = models.DateTimeField(auto_now_add=True)
+    modified = models.DateTimeField(auto_now=True)
+
+    class Meta:
+        ordering = ["code"]
+        constraints = [models.UniqueConstraint(fields=["clinic", "code"], name="patient_code_unique_in_clinic")]
+
+    def __str__(self) -> str:
+        return self.code
+
+    def clean(self) -> None:
+        if self.group == "aclr" and self.involved_leg is None:
+            raise ValidationError({"involved_leg": "an ACLR patient needs the involved leg"})

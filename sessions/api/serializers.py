@@ -1,0 +1,89 @@
+from __future__ import annotations
+
+from rest_framework import serializers
+
+from patients.models import Machine, Patient, clinic_ids
+from sessions.bundles import SINGLE_FILES
+from sessions.models import Session, Trial
+
+
+class _Scoped(serializers.PrimaryKeyRelatedField):
+    """A related object of the caller's clinics; any other id reads as not existing."""
+
+    def __init__(self, model, clinic_field: str, **kwargs):
+        self.model, self.clinic_field = model, clinic_field
+        super().__init__(**kwargs)
+
+    def get_queryset(self):
+        user = self.context["request"].user
+        return self.model.objects.filter(**{f"{self.clinic_field}__in": clinic_ids(user)})
+
+
+class SessionSerializer(serializers.ModelSerializer):
+    patient = _Scoped(Patient, "clinic")
+
+    class Meta:
+        model = Session
+        fields = ["id", "patient", "date", "week", "body_mass_kg", "notes"]
+
+    def validate_week(self, value: int) -> int:
+        if value < 1:
+            raise serializers.ValidationError("weeks count from 1")
+        return value
+
+
+class TrialSerializer(serializers.ModelSerializer):
+    session = _Scoped(Session, "patient__clinic")
+    machine = _Scoped(Machine, "clinic", required=False, allow_null=True)
+
+    class Meta:
+        model = Trial
+        fields = [
+            "id",
+            "session",
+            "leg",
+            "load_fraction_bw",
+            "weight_mass_kg",
+            "machine",
+            "status",
+            "progress",
+            "error",
+            "created",
+            "modified",
+            "processed_at",
+            "calibration_name",
+        ]
+        read_only_fields = [
+            "leg",
+            "load_fraction_bw",
+            "weight_mass_kg",
+            "status",
+            "progress",
+            "error",
+            "created",
+            "modified",
+            "processed_at",
+            "calibration_name",
+        ]
+
+
+class TrialUploadSerializer(serializers.Serializer):
+    """POST /trials/: a session and a bundle zip, or trial.json and the single files it names."""
+
+    session = _Scoped(Session, "patient__clinic")
+    machine = _Scoped(Machine, "clinic", required=False, allow_null=True)
+    bundle = serializers.FileField(required=False)
+    trial_json = serializers.FileField(required=False)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        for name in SINGLE_FILES:
+            self.fields[name] = serializers.FileField(required=False)
+
+    def validate(self, attrs):
+        machine, session = attrs.get("machine"), attrs["session"]
+        if machine is not None and machine.clinic_id != session.patient.clinic_id:
+            raise serializers.ValidationError({"machine": "belongs to another clinic than the session"})
+        if not attrs.get("bundle") and not attrs.get("trial_json"):
+            raise serializers.ValidationError({"bundle": "send a bundle zip, or trial_json and its files"})
+        return attrs

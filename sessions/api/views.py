@@ -1,0 +1,92 @@
+from __future__ import annotations
+
+import django_filters
+from drf_spectacular.utils import extend_schema
+from rest_framework import mixins, status
+from rest_framework.decorators import action
+from rest_framework.exceptions import ValidationError
+from rest_framework.response import Response
+
+from estimation import InputError
+from patients.api.base import ClinicScopedViewSet
+from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
+from sessions.bundles import SINGLE_FILES, accept_upload
+from sessions.models import Session, Trial
+from sessions.tasks import enqueue
+
+
+class SessionViewSet(
+    mixins.ListModelMixin,
+    mixins.RetrieveModelMixin,
+    mixins.CreateModelMixin,
+    mixins.UpdateModelMixin,
+    mixins.DestroyModelMixin,
+    ClinicScopedViewSet,
+):
+    queryset = Session.objects.select_related("patient")
+    serializer_class = SessionSerializer
+    clinic_field = "patient__clinic"
+    filterset_fields = ["patient", "week"]
+    http_method_names = ["get", "post", "patch", "delete", "head", "options"]
+
+
+class TrialFilter(django_filters.FilterSet):
+    modified_since = django_filters.IsoDateTimeFilter(field_name="modified", lookup_expr="gte")
+
+    class Meta:
+        model = Trial
+        fields = ["session", "status", "leg", "modified_since"]
+
+
+def input_error_response(exc: InputError) -> ValidationError:
+    """A 400 naming the file (or form field) and the problem."""
+    key = exc.file or exc.field or "bundle"
+    return ValidationError({key: [str(exc)]})
+
+
+class TrialViewSet(
+    mixins.ListModelMixin,
+    mixins.RetrieveModelMixin,
+    mixins.DestroyModelMixin,
+    ClinicScopedViewSet,
+):
+    queryset = Trial.objects.select_related("session")
+    serializer_class = TrialSerializer
+    clinic_field = "session__patient__clinic"
+    filterset_class = TrialFilter
+    http_method_names = ["get", "post", "delete", "head", "options"]
+
+    @extend_schema(request=TrialUploadSerializer, responses={201: TrialSerializer})
+    def create(self, request, *args, **kwargs):
+        upload = TrialUploadSerializer(data=request.data, context={"request": request})
+        upload.is_valid(raise_exception=True)
+        data = upload.validated_data
+        files = {k: data[k] for k in ("trial_json", *SINGLE_FILES) if data.get(k)}
+        try:
+            trial = accept_upload(data["session"], machine=data.get("machine"), bundle=data.get("bundle"), files=files)
+        except InputError as exc:
+            raise input_error_response(exc) from exc
+        enqueue(trial)
+        trial.refresh_from_db()
+        return Response(TrialSerializer(trial, context={"request": request}).data, status=status.HTTP_201_CREATED)
+
+    @extend_schema(request=None, responses={202: TrialSerializer})
+    @action(detail=True, methods=["post"])
+    def process(self, request, pk=None):
+        trial = self.get_object()
+        if trial.status == Trial.RUNNING:
+            return Response({"detail": "the trial is being estimated now"}, status=status.HTTP_409_CONFLICT)
+        enqueue(trial, reprocess=trial.current_run_id is not None or trial.status == Trial.FAILED)
+        trial.refresh_from_db()
+        return Response(TrialSerializer(trial, context={"request": request}).data, status=status.HTTP_202_ACCEPTED)
+
+    @extend_schema(responses={200: dict})
+    @action(detail=True, methods=["get"])
+    def results(self, request, pk=None):
+        trial = self.get_object()
+        if trial.status != Trial.DONE or trial.current_run is None:
+            return Response(
+                {"detail": f"no results while the trial is {trial.status}", "status": trial.status},
+                status=status.HTTP_409_CONFLICT,
+            )
+        return Response(trial.current_run.result)

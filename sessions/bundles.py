@@ -1,0 +1,198 @@
+"""Trial bundles in and out of storage: validate an upload whole, store it, lay it out for a worker.
+
+Nothing is stored until the estimation core's validator has read every file; the trial and
+its files are then created in one transaction, so a bad upload leaves nothing half-made.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+from collections.abc import Iterable
+from contextlib import contextmanager
+from pathlib import Path
+
+from django.conf import settings
+from django.core.files import File
+from django.core.files.uploadedfile import UploadedFile
+from django.db import transaction
+
+from estimation import InputError
+from estimation.bundle import Trial as BundleTrial
+from estimation.bundle import extract_bundle, validate_bundle
+from patients.models import Machine
+
+from .models import Session, Trial, TrialFile
+
+#: Single-file upload fields and the trial.json field that names each file.
+SINGLE_FILES = {
+    "calibration": ("calibration",),
+    "left_video": ("views", "left"),
+    "right_video": ("views", "right"),
+    "stereo_video": ("stereo_video",),
+    "frame_times": ("frame_times",),
+    "keypoints": ("keypoints",),
+    "encoder": ("encoder",),
+    "force_plate": ("force_plate",),
+}
+_CHUNK = 1024 * 1024
+
+
+def _copy(source: Iterable[bytes], target: Path, limit: int, label: str) -> None:
+    written = 0
+    with open(target, "wb") as out:
+        for chunk in source:
+            written += len(chunk)
+            if written > limit:
+                raise InputError(f"is larger than the {limit // (1024 * 1024)} MB upload limit", file=label)
+            out.write(chunk)
+
+
+def _named(doc: dict, path: tuple[str, ...]) -> str | None:
+    value = doc
+    for key in path:
+        value = value.get(key) if isinstance(value, dict) else None
+    return value if isinstance(value, str) else None
+
+
+def unpack_upload(
+    folder: Path, *, bundle: UploadedFile | None = None, files: dict[str, UploadedFile] | None = None
+) -> Path:
+    """Write an upload (a bundle zip, or ``trial_json`` and single files) as a bundle folder."""
+    limit = settings.ACLPRESS_MAX_UPLOAD_BYTES
+    files = files or {}
+    if bundle is not None:
+        if files:
+            raise InputError("send either a bundle zip or single files, not both", field="bundle")
+        archive = folder.parent / "upload.zip"
+        _copy(bundle.chunks(_CHUNK), archive, limit, bundle.name)
+        return extract_bundle(archive, folder, max_bytes=settings.ACLPRESS_MAX_UNZIPPED_BYTES)
+    if "trial_json" not in files:
+        raise InputError("is required (or send a bundle zip)", field="trial_json")
+    folder.mkdir(parents=True, exist_ok=True)
+    _copy(files["trial_json"].chunks(_CHUNK), folder / "trial.json", limit, "trial.json")
+    try:
+        doc = json.loads((folder / "trial.json").read_text(encoding="utf-8-sig"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"is not valid JSON ({exc})", file="trial.json") from exc
+    for field, upload in files.items():
+        if field == "trial_json":
+            continue
+        if field not in SINGLE_FILES:
+            raise InputError("is not a trial file field", field=field)
+        name = _named(doc, SINGLE_FILES[field])
+        if name is None:
+            raise InputError(
+                f"a {field} file was sent but trial.json names none",
+                file="trial.json",
+                field=".".join(SINGLE_FILES[field]),
+            )
+        target = folder / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _copy(upload.chunks(_CHUNK), target, limit, name)
+    return folder
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while block := handle.read(_CHUNK):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _kind(name: str, parsed: BundleTrial) -> str:
+    if name == "trial.json":
+        return "trial_json"
+    for kind, attribute in (
+        ("calibration", "calibration"),
+        ("frame_times", "frame_times"),
+        ("keypoints", "keypoints"),
+        ("encoder", "encoder"),
+        ("force_plate", "force_plate"),
+        ("stereo_video", "stereo_video"),
+    ):
+        if getattr(parsed, attribute) == name:
+            return kind
+    if parsed.views and name in parsed.views.values():
+        return "video"
+    return "other"
+
+
+@contextmanager
+def machine_calibration(machine: Machine | None):
+    """The machine's stored calibration as a local file (``None`` when it has none)."""
+    if machine is None or not machine.calibration:
+        yield None
+        return
+    with tempfile.TemporaryDirectory(prefix="aclpress-cal-") as tmp:
+        target = Path(tmp) / ("calibration" + Path(machine.calibration.name).suffix)  # the suffix picks the format
+        with machine.calibration.open("rb") as src:
+            _copy(src.chunks(_CHUNK), target, settings.ACLPRESS_MAX_UPLOAD_BYTES, target.name)
+        yield target
+
+
+def store_bundle(session: Session, folder: Path, *, machine: Machine | None = None) -> Trial:
+    """Validate an unpacked bundle and create its trial and files in one transaction."""
+    with machine_calibration(machine) as calibration:
+        parsed = validate_bundle(
+            folder, machine=machine.as_estimation_machine() if machine else None, calibration=calibration
+        )
+    paths = sorted(p for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+    with transaction.atomic():
+        trial = Trial.objects.create(
+            session=session,
+            leg=parsed.leg,
+            load_fraction_bw=parsed.load_fraction_bw,
+            weight_mass_kg=parsed.weight_mass_kg,
+            machine=machine,
+        )
+        for path in paths:
+            name = path.relative_to(folder).as_posix()
+            record = TrialFile(
+                trial=trial,
+                kind=_kind(name, parsed),
+                name=name,
+                original_name=path.name,
+                size=path.stat().st_size,
+                sha256=_sha256(path),
+            )
+            with open(path, "rb") as handle:
+                record.file.save(Path(name).name, File(handle), save=False)
+            record.save()
+    return trial
+
+
+def accept_upload(
+    session: Session,
+    *,
+    machine: Machine | None = None,
+    bundle: UploadedFile | None = None,
+    files: dict[str, UploadedFile] | None = None,
+) -> Trial:
+    """An upload through the API or a page, to a stored trial (or an :class:`InputError`)."""
+    with tempfile.TemporaryDirectory(prefix="aclpress-upload-") as tmp:
+        folder = unpack_upload(Path(tmp) / "bundle", bundle=bundle, files=files)
+        return store_bundle(session, folder, machine=machine)
+
+
+def import_path(session: Session, path: Path, *, machine: Machine | None = None) -> Trial:
+    """A bundle folder or zip on disk (management commands) to a stored trial."""
+    path = Path(path)
+    if path.is_dir():
+        return store_bundle(session, path, machine=machine)
+    with tempfile.TemporaryDirectory(prefix="aclpress-import-") as tmp:
+        folder = extract_bundle(path, Path(tmp) / "bundle", max_bytes=settings.ACLPRESS_MAX_UNZIPPED_BYTES)
+        return store_bundle(session, folder, machine=machine)
+
+
+def materialize(trial: Trial, folder: Path) -> Path:
+    """Lay a stored trial's files out as a bundle folder for the estimation core."""
+    for record in trial.files.all():
+        target = folder / record.name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with record.file.open("rb") as src, open(target, "wb") as dst:
+            shutil.copyfileobj(src, dst, _CHUNK)
+    return folder

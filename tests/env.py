@@ -1,0 +1,7 @@
+"""Loaded with ``-p tests.env`` before pytest-django imports the settings (which read these)."""
+
+import os
+from pathlib import Path
+
+os.environ.setdefault("SECRET_KEY", "tests-only-not-secret")
+os.environ.setdefault("ACLPRESS_VAR_DIR", str(Path(__file__).resolve().parent.parent / "var" / "test"))
