@@ -15,17 +15,17 @@ $(STAMP): requirements.txt requirements-dev.txt
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# Two passes: everything on SQLite and in-process tasks, then the integration tests on the
+# machine's PostgreSQL and Redis with a real worker (scripts/services.sh starts them).
+TEST_DATABASE_URL ?= postgres://root@127.0.0.1:5432/test
+TEST_BROKER_URL ?= redis://127.0.0.1:6379/15
+
 test: $(STAMP) lint
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow and not integration"
+	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m integration
 
 demo: $(STAMP)
-	rm -rf var/demo-cohort
-	$(BIN)/python -m estimation synth var/demo-cohort --seed 7 --small
-	@echo "== paper method =="
-	$(BIN)/python -m estimation cohort var/demo-cohort --method paper
-	@echo "== default method =="
-	$(BIN)/python -m estimation cohort var/demo-cohort --method default
-	@echo "One trial's result document: $(BIN)/python -m estimation run var/demo-cohort/P01/week01/left_50 --json"
+	scripts/demo.sh
 
 bench: $(STAMP)
 	$(BIN)/python -m estimation bench

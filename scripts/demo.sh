@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# make demo: migrate, create the demo login, generate and import the synthetic cohort, process it
+# with a real Celery worker on the embedded (filesystem) broker, then serve on 127.0.0.1:8000.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export DEBUG=1 ACLPRESS_VAR_DIR="${ACLPRESS_VAR_DIR:-$PWD/var/demo}"
+BIN=.venv/bin
+USER_NAME=demo
+PASSWORD=demo-leg-press
+
+rm -rf "$ACLPRESS_VAR_DIR"
+$BIN/python manage.py migrate --verbosity 0
+$BIN/python manage.py add_clinic_user "Demo clinic" "$USER_NAME" --password "$PASSWORD" --admin
+$BIN/python -m estimation synth "$ACLPRESS_VAR_DIR/cohort" --seed 7 --small
+$BIN/python manage.py import_cohort "Demo clinic" "$ACLPRESS_VAR_DIR/cohort"
+
+$BIN/celery -A aclpress_web worker --loglevel warning --concurrency 2 > "$ACLPRESS_VAR_DIR/worker.log" 2>&1 &
+WORKER=$!
+trap 'kill $WORKER 2>/dev/null || true' EXIT
+$BIN/python manage.py wait_for_trials --timeout 600
+
+echo
+echo "AclPress demo: http://127.0.0.1:8000   login: $USER_NAME / $PASSWORD"
+echo "API: http://127.0.0.1:8000/api/v1/   docs: http://127.0.0.1:8000/api/docs/   admin: http://127.0.0.1:8000/admin/"
+echo
+$BIN/python manage.py runserver 127.0.0.1:8000 --noreload
