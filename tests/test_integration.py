@@ -52,7 +52,7 @@ def worker(tmp_path: Path):
     process = subprocess.Popen(
         [sys.executable, "-m", "celery", "-A", "aclpress_web", "worker", "--pool", "prefork", "--concurrency", "1",
          "-l", "info", "--without-gossip", "--without-mingle", "--without-heartbeat"],
-        cwd=ROOT, env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT,  # noqa: SIM115
+        cwd=ROOT, env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT,
     )
     deadline = time.monotonic() + 60
     while b"ready." not in log.read_bytes():
