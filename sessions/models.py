@@ -72,7 +72,8 @@ class Trial(models.Model):
         # Queryset updates skip auto_now: the sweeper reads ``modified`` as the worker's heartbeat.
         Trial.objects.filter(pk=self.pk, status=Trial.RUNNING).update(progress=float(fraction), modified=timezone.now())
 
-    def succeed(self, run: EstimationRun) -> None:
+    def succeed(self, run: EstimationRun, *, calibration: tuple[str, str]) -> None:
+        """Done, with this run's results and the (name, sha256) of the calibration it used."""
         Trial.objects.filter(pk=self.pk).update(
             status=Trial.DONE,
             progress=1.0,
@@ -80,6 +81,8 @@ class Trial(models.Model):
             processed_at=timezone.now(),
             current_run=run,
             modified=timezone.now(),
+            calibration_name=calibration[0],
+            calibration_sha256=calibration[1],
         )
 
     def fail(self, message: str) -> None:

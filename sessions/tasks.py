@@ -77,8 +77,16 @@ def process_trial(trial_id: int, method: str = "default") -> str:
     run.status = EstimationRun.DONE
     run.finished_at = timezone.now()
     run.save()
-    trial.succeed(run)
+    trial.succeed(run, calibration=_calibration_used(trial))
     return "done"
+
+
+def _calibration_used(trial: Trial) -> tuple[str, str]:
+    """Name and sha256 of the calibration the run read: the bundle's own, else the machine's."""
+    own = trial.files.filter(kind="calibration").first()
+    if own is not None:
+        return own.name, own.sha256
+    return Path(trial.machine.calibration.name).name, trial.machine.calibration_sha256
 
 
 def _fail(trial: Trial, run: EstimationRun, message: str) -> str:

@@ -50,9 +50,27 @@ def worker(tmp_path: Path):
     env = dict(os.environ, DATABASE_URL=url, CELERY_BROKER_URL=settings.CELERY_BROKER_URL)
     log = tmp_path / "worker.log"
     process = subprocess.Popen(
-        [sys.executable, "-m", "celery", "-A", "aclpress_web", "worker", "--pool", "prefork", "--concurrency", "1",
-         "-l", "info", "--without-gossip", "--without-mingle", "--without-heartbeat"],
-        cwd=ROOT, env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "celery",
+            "-A",
+            "aclpress_web",
+            "worker",
+            "--pool",
+            "prefork",
+            "--concurrency",
+            "1",
+            "-l",
+            "info",
+            "--without-gossip",
+            "--without-mingle",
+            "--without-heartbeat",
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=open(log, "wb"),
+        stderr=subprocess.STDOUT,
     )
     deadline = time.monotonic() + 60
     while b"ready." not in log.read_bytes():
@@ -81,8 +99,9 @@ def _wait_for(trial_id: int, status: str, seconds: float = 60.0) -> Trial:
 def test_an_upload_is_processed_by_a_real_worker(worker, clinic_world, trial_bundle, tmp_path) -> None:
     client = clinic_world["client"](clinic_world["owner"])
     with open(zip_folder(trial_bundle, tmp_path / "b.zip"), "rb") as handle:
-        response = client.post("/api/v1/trials/", {"session": clinic_world["session_a"].pk, "bundle": handle},
-                               format="multipart")
+        response = client.post(
+            "/api/v1/trials/", {"session": clinic_world["session_a"].pk, "bundle": handle}, format="multipart"
+        )
     assert response.status_code == 201, response.content
     trial = _wait_for(response.json()["id"], Trial.DONE)
     result = client.get(f"/api/v1/trials/{trial.pk}/results/").json()
@@ -95,8 +114,9 @@ def test_a_worker_killed_during_a_task_leaves_the_trial_requeued(worker, clinic_
     trial.queue()
     db = settings.DATABASES["default"]
     # Hold the trial's row so the worker blocks inside the task, on its claim.
-    with psycopg.connect(host=db["HOST"], port=db["PORT"], user=db["USER"],
-                         dbname=connection.settings_dict["NAME"]) as lock:
+    with psycopg.connect(
+        host=db["HOST"], port=db["PORT"], user=db["USER"], dbname=connection.settings_dict["NAME"]
+    ) as lock:
         lock.execute("SELECT id FROM rehab_sessions_trial WHERE id = %s FOR UPDATE", [trial.pk])
         process_trial.apply_async((trial.pk,), priority=0)
         time.sleep(3)

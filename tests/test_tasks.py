@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from datetime import timedelta
@@ -143,3 +144,32 @@ def test_import_cohort_creates_patients_sessions_and_trials(db, small_cohort, tm
     assert sorted(Session.objects.filter(patient=patient).values_list("week", flat=True)) == [1, 2]
     assert Trial.objects.filter(session__patient=patient, status=Trial.QUEUED).count() == 2
     assert send.call_count == 2
+
+
+def test_a_bundle_without_calibration_uses_the_machines_and_records_it(clinic_world, trial_bundle, tmp_path) -> None:
+    machine = clinic_world["machine_a"]
+    data = (trial_bundle / "calibration.conf").read_bytes()
+    machine.set_calibration("wall-camera.conf", data)
+    machine.save()
+    bundle = tmp_path / "nocal"
+    shutil.copytree(trial_bundle, bundle)
+    (bundle / "calibration.conf").unlink()
+    doc = json.loads((bundle / "trial.json").read_text())
+    doc.pop("calibration")
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    trial = import_path(clinic_world["session_a"], bundle, machine=machine)
+    trial.queue()
+    assert process_trial(trial.pk) == "done"
+    trial.refresh_from_db()
+    assert trial.calibration_sha256 == hashlib.sha256(data).hexdigest() == machine.calibration_sha256
+    assert "wall-camera" in trial.calibration_name  # the stored name, as the storage made it unique
+
+
+def test_a_bundle_without_calibration_is_refused_when_the_machine_has_none(clinic_world, trial_bundle, tmp_path):
+    bundle = tmp_path / "nocal"
+    shutil.copytree(trial_bundle, bundle)
+    doc = json.loads((bundle / "trial.json").read_text())
+    doc.pop("calibration")
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="trial.json: calibration: names no calibration and the machine has none"):
+        import_path(clinic_world["session_a"], bundle, machine=clinic_world["machine_a"])
