@@ -9,6 +9,7 @@ from pathlib import Path
 from unittest import mock
 
 import pytest
+from django.test import override_settings
 
 from aclpress_web.celery import app as celery_app
 from sessions.models import EstimationRun, Trial, TrialFile
@@ -169,3 +170,23 @@ def test_it_issues_tokens(clinic_world) -> None:
 def test_the_openapi_schema_is_served(clinic_world) -> None:
     response = clinic_world["client"](clinic_world["owner"]).get("/api/schema/")
     assert response.status_code == 200 and b"/api/v1/trials/" in response.content
+
+
+@override_settings(ACLPRESS_MAX_UPLOAD_BYTES=50_000)
+def test_an_upload_over_the_size_limit_is_refused(clinic_world, trial_bundle, tmp_path) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    response = _upload(owner, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "b.zip"))
+    assert response.status_code == 400 and "upload limit" in json.dumps(response.json())
+    assert Trial.objects.count() == 0
+
+
+@override_settings(ACLPRESS_MAX_UNZIPPED_BYTES=1_000_000)
+def test_a_zip_that_unpacks_beyond_the_limit_is_refused(clinic_world, tmp_path) -> None:
+    archive = tmp_path / "bomb.zip"
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("trial.json", "{}")
+        zf.writestr("keypoints.csv", b"0" * 5_000_000)  # 5 MB of zeros compress to a few kB
+    owner = clinic_world["client"](clinic_world["owner"])
+    response = _upload(owner, clinic_world["session_a"], archive)
+    assert response.status_code == 400 and "byte limit" in json.dumps(response.json())
+    assert Trial.objects.count() == 0
