@@ -1,0 +1,54 @@
+"""Settings from the environment: a bad value stops start-up naming the variable."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from django.core.exceptions import ImproperlyConfigured
+
+from aclpress_web.env import env_bool, env_int
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_env_helpers_name_the_variable(monkeypatch) -> None:
+    monkeypatch.setenv("SOME_FLAG", "maybe")
+    with pytest.raises(ImproperlyConfigured, match="SOME_FLAG must be one of"):
+        env_bool("SOME_FLAG")
+    monkeypatch.setenv("SOME_COUNT", "ten")
+    with pytest.raises(ImproperlyConfigured, match="SOME_COUNT must be a whole number"):
+        env_int("SOME_COUNT", 3)
+    monkeypatch.setenv("SOME_COUNT", "0")
+    with pytest.raises(ImproperlyConfigured, match="SOME_COUNT must be at least 1"):
+        env_int("SOME_COUNT", 3, minimum=1)
+    monkeypatch.setenv("SOME_FLAG", "Yes")
+    assert env_bool("SOME_FLAG") is True
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"DEBUG": "0", "SECRET_KEY": ""}, "SECRET_KEY must be set when DEBUG is off"),
+        ({"DEBUG": "perhaps"}, "DEBUG must be one of"),
+        ({"CELERY_BROKER_URL": "carrier-pigeon://x"}, "CELERY_BROKER_URL must be"),
+        ({"ACLPRESS_MAX_UPLOAD_MB": "lots"}, "ACLPRESS_MAX_UPLOAD_MB must be a whole number"),
+        ({"DATABASE_URL": "nosuchdb://x"}, "DATABASE_URL"),
+    ],
+)
+def test_start_up_fails_loudly_on_a_bad_setting(changes: dict[str, str], message: str, tmp_path) -> None:
+    env = dict(os.environ, DJANGO_SETTINGS_MODULE="aclpress_web.settings", ACLPRESS_VAR_DIR=str(tmp_path))
+    env.update(changes)
+    done = subprocess.run(
+        [sys.executable, "-c", "import django; django.setup()"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode != 0
+    assert message in done.stderr
