@@ -4,13 +4,37 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean models
+
+# BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
+# Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
+CACHE_DIR ?= $(HOME)/.cache/aclpress
+MEDIAPIPE_WHEEL := mediapipe-0.10.14-cp311-cp311-manylinux_2_17_x86_64.manylinux2014_x86_64.whl
+MODEL_KEY := $(shell cat scripts/build_models.py requirements-models.txt | sha256sum | cut -c1-12)
+MODEL_CACHE := $(CACHE_DIR)/models-$(MODEL_KEY)
+MODEL_DIR := build/models
 
 $(STAMP): requirements.txt requirements-dev.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt -r requirements-dev.txt
 	rm -f $(VENV)/.installed-*
 	touch $@
+
+models: $(MODEL_DIR)/manifest.json
+
+$(MODEL_DIR)/manifest.json: scripts/build_models.py requirements-models.txt
+	@if [ ! -f $(MODEL_CACHE)/manifest.json ]; then \
+	  set -e; \
+	  test -f $(CACHE_DIR)/wheels/$(MEDIAPIPE_WHEEL) || \
+	    $(PYTHON) -m pip download --quiet --no-deps mediapipe==0.10.14 --python-version 3.11 \
+	      --platform manylinux2014_x86_64 --only-binary=:all: -d $(CACHE_DIR)/wheels; \
+	  test -x build/model-venv/bin/python || $(PYTHON) -m venv build/model-venv; \
+	  build/model-venv/bin/python -m pip install --quiet --disable-pip-version-check -r requirements-models.txt; \
+	  build/model-venv/bin/python scripts/build_models.py $(CACHE_DIR)/wheels/$(MEDIAPIPE_WHEEL) $(MODEL_CACHE).tmp; \
+	  rm -rf $(MODEL_CACHE); mv $(MODEL_CACHE).tmp $(MODEL_CACHE); \
+	fi
+	mkdir -p $(MODEL_DIR)
+	cp $(MODEL_CACHE)/*.onnx $(MODEL_CACHE)/manifest.json $(MODEL_DIR)/
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -20,11 +44,11 @@ lint: $(STAMP)
 TEST_DATABASE_URL ?= postgres://root@127.0.0.1:5432/test
 TEST_BROKER_URL ?= redis://127.0.0.1:6379/15
 
-test: $(STAMP) lint
+test: $(STAMP) models lint
 	$(BIN)/python -m pytest -q -m "not slow and not integration"
 	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m integration
 
-demo: $(STAMP)
+demo: $(STAMP) models
 	scripts/demo.sh
 
 bench: $(STAMP)
