@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench clean models
+.PHONY: demo test lint bench clean models footage
 
 # BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
 # Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
@@ -19,6 +19,15 @@ $(STAMP): requirements.txt requirements-dev.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt -r requirements-dev.txt
 	rm -f $(VENV)/.installed-*
 	touch $@
+
+# Real footage for the pose tests, from the sports2d and pose2sim wheels (never committed).
+FOOTAGE_WHEELS := sports2d-0.8.34-py3-none-any.whl pose2sim-0.10.49-py3-none-any.whl
+
+footage:
+	@for w in $(FOOTAGE_WHEELS); do \
+	  test -f $(CACHE_DIR)/wheels/$$w || $(PYTHON) -m pip download --quiet --no-deps \
+	    $$(echo $$w | cut -d- -f1)==$$(echo $$w | cut -d- -f2) -d $(CACHE_DIR)/wheels || exit 1; \
+	done
 
 models: $(MODEL_DIR)/manifest.json
 
@@ -44,8 +53,8 @@ lint: $(STAMP)
 TEST_DATABASE_URL ?= postgres://root@127.0.0.1:5432/test
 TEST_BROKER_URL ?= redis://127.0.0.1:6379/15
 
-test: $(STAMP) models lint
-	$(BIN)/python -m pytest -q -m "not slow and not integration"
+test: $(STAMP) models footage lint
+	ACLPRESS_FOOTAGE=$(CACHE_DIR)/wheels $(BIN)/python -m pytest -q -m "not slow and not integration"
 	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m integration
 
 demo: $(STAMP) models

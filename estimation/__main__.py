@@ -1,4 +1,4 @@
-"""Command line: ``python -m estimation {run,cohort,fit-machine,synth,bench}``.
+"""Command line: ``python -m estimation {run,cohort,fit-machine,keypoints,synth,bench}``.
 
 Exit status 0 on success, 2 for input the pipeline cannot use (the message names the
 file, row and field), as a clinic's script can tell a bad file from a crash.
@@ -11,6 +11,8 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from .bundle import load_bundle
 from .errors import InputError
@@ -78,6 +80,16 @@ def _fit_machine(args: argparse.Namespace) -> None:
         print(text)
 
 
+def _keypoints(args: argparse.Namespace) -> None:
+    from .bundle import video_bundle_keypoints  # noqa: PLC0415 - onnxruntime only for this command
+    from .video import write_keypoints_csv  # noqa: PLC0415
+
+    keypoints = video_bundle_keypoints(args.bundle, calibration=args.calibration)
+    write_keypoints_csv(keypoints, args.out)
+    found = {view: int(np.isfinite(arr[:, 0, 0]).sum()) for view, arr in keypoints.views.items()}
+    print(f"wrote {args.out}: {keypoints.times.size} frames; hips found per view: {found}")
+
+
 def _synth(args: argparse.Namespace) -> None:
     from .synth import CohortSpec, generate_cohort  # noqa: PLC0415
 
@@ -122,6 +134,12 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("bundles", type=Path, nargs="+")
     fit.add_argument("--out", type=Path, help="write the machine block here (default: print)")
     fit.set_defaults(handler=_fit_machine)
+
+    kp = sub.add_parser("keypoints", help="pose estimation on a bundle's videos, written as keypoints.csv")
+    kp.add_argument("bundle", type=Path)
+    kp.add_argument("--out", type=Path, required=True)
+    kp.add_argument("--calibration", type=Path, help="calibration to use when the bundle has none")
+    kp.set_defaults(handler=_keypoints)
 
     synth = sub.add_parser("synth", help="write a synthetic cohort folder")
     synth.add_argument("out", type=Path)

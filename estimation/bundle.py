@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
@@ -59,6 +60,10 @@ class BundleSource:
             if len(nested) != 1:
                 raise InputError("holds no trial.json at its top level", file=self.path.name)
             self._prefix = nested[0][: -len("trial.json")]
+
+    @property
+    def is_zip(self) -> bool:
+        return self._zip is not None
 
     def close(self) -> None:
         if self._zip is not None:
@@ -314,13 +319,33 @@ def load_bundle(
     with BundleSource(Path(path)) as source:
         trial = parse_trial_json(source.read("trial.json"), machine=machine)
         cameras = _read_calibration(source, trial, calibration)
-        keypoints = _read_keypoints(source, trial, tuple(c.name for c in cameras))
+        if source.is_zip and trial.keypoints is None and (trial.views or trial.stereo_video):
+            with tempfile.TemporaryDirectory(prefix="aclpress-video-") as tmp:
+                return load_bundle(extract_bundle(Path(path), Path(tmp)), machine=machine, calibration=calibration)
+        keypoints = _read_keypoints(source, trial, cameras)
         encoder = force = None
         if trial.encoder:
             encoder = read_time_series(source.read(trial.encoder), file=trial.encoder, value_column="counts")
         if trial.force_plate:
             force = read_time_series(source.read(trial.force_plate), file=trial.force_plate, value_column="force_n")
     return TrialData(trial=trial, cameras=cameras, keypoints=keypoints, encoder=encoder, force_plate=force)
+
+
+def video_bundle_keypoints(path: Path | str, *, calibration: Path | None = None) -> Keypoints:
+    """Keypoints of a bundle's videos by pose estimation, whether or not it also has keypoints."""
+    path = Path(path)
+    with BundleSource(path) as source:
+        if source.is_zip:
+            with tempfile.TemporaryDirectory(prefix="aclpress-video-") as tmp:
+                return video_bundle_keypoints(extract_bundle(path, Path(tmp)), calibration=calibration)
+        trial = parse_trial_json(source.read("trial.json"))
+        if not (trial.views or trial.stereo_video):
+            raise InputError("names no video (views or stereo_video)", file="trial.json", field="views")
+        cameras = _read_calibration(source, trial, calibration)
+        frame_times = (
+            read_frame_times(source.read(trial.frame_times), file=trial.frame_times) if trial.frame_times else None
+        )
+        return _keypoints_from_video(source, trial, cameras, frame_times)
 
 
 def video_frame_count(path: Path, *, name: str) -> int:
@@ -360,7 +385,7 @@ def validate_bundle(folder: Path, *, machine: Machine | None = None, calibration
             source.read_check(video)
             video_frame_count(folder / video, name=video)
         if trial.keypoints is not None or not videos:
-            _read_keypoints(source, trial, tuple(c.name for c in cameras))
+            _read_keypoints(source, trial, cameras)
         elif trial.frame_times:
             read_frame_times(source.read(trial.frame_times), file=trial.frame_times)
         if trial.encoder:
@@ -394,19 +419,39 @@ def _read_calibration(source: BundleSource, trial: Trial, fallback: Path | None)
     return load_calibration(Path(fallback), image_size=trial.image_size)
 
 
-def _read_keypoints(source: BundleSource, trial: Trial, views: tuple[str, ...]) -> Keypoints:
-    if trial.keypoints is None:
-        if trial.views or trial.stereo_video:
-            raise InputError(
-                "this bundle has video but no keypoints; pose estimation from video is not part of this "
-                "version yet: add a keypoints.csv computed elsewhere",
-                file="trial.json",
-                field="keypoints",
-            )
-        raise InputError("names neither keypoints nor video", file="trial.json", field="keypoints")
+def _keypoints_from_video(
+    source: BundleSource, trial: Trial, cameras: list[Camera], frame_times: np.ndarray | None
+) -> Keypoints:
+    """Pose estimation on the bundle's videos (folder bundles; a zip is unpacked first by load_bundle)."""
+    from .video import video_keypoints  # noqa: PLC0415 - onnxruntime only when there is video
+
+    if trial.stereo_video:
+        source.read_check(trial.stereo_video)
+        return video_keypoints(
+            source.path / trial.stereo_video, cameras, frame_times=frame_times, names={"stereo": trial.stereo_video}
+        )
+    missing = [c.name for c in cameras if c.name not in trial.views]
+    if missing:
+        raise InputError(f"names no video for camera {', '.join(missing)}", file="trial.json", field="views")
+    for video in trial.views.values():
+        source.read_check(video)
+    return video_keypoints(
+        {c.name: source.path / trial.views[c.name] for c in cameras},
+        cameras,
+        frame_times=frame_times,
+        names=dict(trial.views),
+    )
+
+
+def _read_keypoints(source: BundleSource, trial: Trial, cameras: list[Camera]) -> Keypoints:
+    views = tuple(c.name for c in cameras)
     frame_times = None
     if trial.frame_times:
         frame_times = read_frame_times(source.read(trial.frame_times), file=trial.frame_times)
+    if trial.keypoints is None:
+        if trial.views or trial.stereo_video:
+            return _keypoints_from_video(source, trial, cameras, frame_times)
+        raise InputError("names neither keypoints nor video", file="trial.json", field="keypoints")
     if isinstance(trial.keypoints, str):
         kp = read_keypoints_csv(source.read(trial.keypoints), file=trial.keypoints, views=views)
         present = [v for v in views if np.isfinite(kp.views[v][..., 0]).any()]

@@ -102,7 +102,8 @@ def _drop_unreferenced(graph) -> None:
 def convert(tflite: Path, target: Path) -> None:
     subprocess.run(
         [sys.executable, "-m", "tf2onnx.convert", "--tflite", str(tflite), "--output", str(target), "--opset", "17"],
-        check=True, capture_output=True,
+        check=True,
+        capture_output=True,
     )
     onnx.checker.check_model(str(target))
 
@@ -133,10 +134,18 @@ def equivalence(tflite: Path, onnx_path: Path, *, low: float, seed: int = 0) -> 
 
 def main(wheel: Path, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    manifest = {"source_wheel": wheel.name, "source_wheel_sha256": sha256(wheel),
-                "converters": {"tensorflow": tf.__version__, "tf2onnx": tf2onnx.__version__, "onnx": onnx.__version__,
-                               "onnxruntime_check": onnxruntime.__version__},
-                "tolerance": TOLERANCE, "models": {}}
+    manifest = {
+        "source_wheel": wheel.name,
+        "source_wheel_sha256": sha256(wheel),
+        "converters": {
+            "tensorflow": tf.__version__,
+            "tf2onnx": tf2onnx.__version__,
+            "onnx": onnx.__version__,
+            "onnxruntime_check": onnxruntime.__version__,
+        },
+        "tolerance": TOLERANCE,
+        "models": {},
+    }
     with tempfile.TemporaryDirectory() as tmp, zipfile.ZipFile(wheel) as archive:
         for name, member in MEMBERS.items():
             tflite = Path(tmp) / f"{name}.tflite"
@@ -152,9 +161,14 @@ def main(wheel: Path, out: Path) -> None:
             error = equivalence(tflite, target, low=-1.0 if name == "pose_detection" else 0.0)
             if error > TOLERANCE:
                 raise SystemExit(f"{name}: ONNX differs from TFLite by {error:.2e} (relative), over {TOLERANCE}")
-            manifest["models"][name] = {"file": target.name, "sha256": sha256(target), "source_member": member,
-                                        "source_sha256": sha256(tflite), "constants_densified": replaced,
-                                        "max_relative_difference": error}
+            manifest["models"][name] = {
+                "file": target.name,
+                "sha256": sha256(target),
+                "source_member": member,
+                "source_sha256": sha256(tflite),
+                "constants_densified": replaced,
+                "max_relative_difference": error,
+            }
             print(f"{name}: {target} ({replaced} constants densified, max relative difference {error:.1e})")
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
 

@@ -89,9 +89,9 @@ def test_it_validates_trial_json_field_by_field(bundle: Path, field: str, value:
         load_bundle(bundle)
 
 
-def test_it_says_when_a_bundle_has_only_video(bundle: Path) -> None:
+def test_it_names_a_video_the_bundle_lacks(bundle: Path) -> None:
     _edit_json(bundle, keypoints=None, views={"left": "l.mp4", "right": "r.mp4"})
-    with pytest.raises(InputError, match="has video but no keypoints"):
+    with pytest.raises(InputError, match="l.mp4: is named in trial.json but not in the bundle"):
         load_bundle(bundle)
 
 

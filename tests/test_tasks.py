@@ -66,8 +66,8 @@ def test_an_unexpected_error_fails_the_trial_without_a_traceback(stored_trial) -
     assert "RuntimeError: boom" in run.log
 
 
-def test_a_video_only_bundle_fails_with_what_to_do(clinic_world, trial_bundle, tmp_path) -> None:
-    # Issue 4 brings pose estimation; until then a video-only trial fails with this sentence.
+def test_a_video_trial_of_the_wrong_size_fails_with_what_to_do(clinic_world, trial_bundle, tmp_path) -> None:
+    # The worker runs pose estimation on a video-only trial; these frames do not fit the calibration.
     bundle = tmp_path / "video"
     shutil.copytree(trial_bundle, bundle)
     (bundle / "keypoints.csv").unlink()
@@ -80,7 +80,7 @@ def test_a_video_only_bundle_fails_with_what_to_do(clinic_world, trial_bundle, t
     trial.queue()
     assert process_trial(trial.pk) == "failed"
     trial.refresh_from_db()
-    assert "has video but no keypoints" in trial.error
+    assert "stereo.avi: frames are 32x32 per view but the calibration is for 1280x720" in trial.error
 
 
 def _write_video(path: Path) -> None:

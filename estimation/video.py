@@ -1,0 +1,144 @@
+"""Stereo (or multi-camera) video to the keypoints the estimation core reads.
+
+Frames are decoded one at a time with OpenCV's FFmpeg backend, so memory stays bounded
+whatever the recording's length; every view runs its own :class:`~estimation.pose.BlazePose`
+tracker. A ZED side-by-side stream is split down the middle (left half = left camera).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .calibration import Camera
+from .errors import InputError
+from .pose import BlazePose, ModelStore
+from .tables import JOINTS, Keypoints
+
+
+def _frames(path: Path, name: str) -> tuple[cv2.VideoCapture, int, float, tuple[int, int]]:
+    capture = cv2.VideoCapture(str(path))
+    if not capture.isOpened():
+        raise InputError("is not a video that OpenCV can read (unknown container or codec)", file=name)
+    count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+    fps = float(capture.get(cv2.CAP_PROP_FPS))
+    size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+    return capture, count, fps, size
+
+
+def _read(capture: cv2.VideoCapture) -> Iterator[np.ndarray]:
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            return
+        yield cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+
+
+def video_keypoints(
+    videos: dict[str, Path] | Path,
+    cameras: list[Camera],
+    *,
+    frame_times: np.ndarray | None = None,
+    models: ModelStore | None = None,
+    regions: dict[str, tuple[int, int, int, int]] | None = None,
+    progress: Callable[[float], None] | None = None,
+    names: dict[str, str] | None = None,
+) -> Keypoints:
+    """Run pose estimation on every view and return :class:`~estimation.tables.Keypoints`.
+
+    Parameters
+    ----------
+    videos : dict of camera name to path, or one path
+        One video per calibrated camera, or a single side-by-side stereo file (two cameras).
+    cameras : list of Camera
+        The calibration; each view's frame size must be its camera's.
+    frame_times : ndarray, optional
+        Time of each frame (``frames.csv``); default frame index / container fps.
+    regions : dict, optional
+        Per camera, the machine's region of interest ``(x0, y0, x1, y1)`` for the detector.
+    progress : callable, optional
+        Called with the fraction of frames done.
+    names : dict, optional
+        Bundle file name per camera (or ``"stereo"``) for error messages.
+    """
+    models = models or ModelStore()
+    names = names or {}
+    side_by_side = not isinstance(videos, dict)
+    if side_by_side and len(cameras) != 2:
+        raise InputError("a side-by-side stereo video needs a two-camera calibration", field="stereo_video")
+    paths = {"stereo": Path(videos)} if side_by_side else {c.name: Path(videos[c.name]) for c in cameras}
+    opened = {view: _frames(path, names.get(view, path.name)) for view, path in paths.items()}
+    try:
+        counts = {view: o[1] for view, o in opened.items()}
+        if len(set(counts.values())) > 1:
+            detail = ", ".join(f"{names.get(v, paths[v].name)} {n}" for v, n in counts.items())
+            raise InputError(f"the views have different numbers of frames ({detail})", field="views")
+        for view, (_, _, _, size) in opened.items():
+            expected = cameras[0].size if view == "stereo" else next(c.size for c in cameras if c.name == view)
+            got = (size[0] // 2, size[1]) if view == "stereo" else size
+            if got != tuple(expected):
+                raise InputError(
+                    f"frames are {got[0]}x{got[1]} per view but the calibration is for {expected[0]}x{expected[1]}",
+                    file=names.get(view, paths[view].name),
+                )
+        total = next(iter(counts.values()))
+        trackers = {c.name: BlazePose(models, region=(regions or {}).get(c.name)) for c in cameras}
+        arrays = {c.name: [] for c in cameras}
+        streams = {view: _read(o[0]) for view, o in opened.items()}
+        index = 0
+        while True:
+            frames = {}
+            for view, stream in streams.items():
+                frame = next(stream, None)
+                if frame is None:
+                    break
+                if view == "stereo":
+                    half = frame.shape[1] // 2
+                    frames[cameras[0].name], frames[cameras[1].name] = frame[:, :half], frame[:, half:]
+                else:
+                    frames[view] = frame
+            if len(frames) < len(cameras):
+                break
+            for name, frame in frames.items():
+                arrays[name].append(trackers[name](np.ascontiguousarray(frame)))
+            if progress is not None and total > 0 and index % 25 == 0:
+                progress(index / total)
+            index += 1
+    finally:
+        for capture, *_ in opened.values():
+            capture.release()
+    decoded = len(next(iter(arrays.values())))
+    if decoded == 0:
+        raise InputError("holds no frame that could be decoded", field="views")
+    if total > 0 and decoded < total - 1:
+        # Containers may over-count by one; more missing frames is a truncated or damaged file.
+        raise InputError(f"decoding stopped after {decoded} of {total} frames: the file looks truncated", field="views")
+    views = {name: np.asarray(frames).reshape(decoded, len(JOINTS), 3) for name, frames in arrays.items()}
+    for name, array in views.items():
+        if not np.isfinite(array[..., 0]).any():
+            raise InputError("no person was found in this view", file=names.get(name, name))
+    if frame_times is None:
+        fps = next(iter(opened.values()))[2]
+        if not fps > 0:
+            raise InputError("the video gives no frame rate: add frame_times (frames.csv)", field="frame_times")
+        times = np.arange(decoded) / fps
+    else:
+        if frame_times.size < decoded:
+            raise InputError(f"has {frame_times.size} frames but the videos have {decoded}", field="frame_times")
+        times = frame_times[:decoded]
+    return Keypoints(times=times, views=views)
+
+
+def write_keypoints_csv(keypoints: Keypoints, path: Path) -> None:
+    """The contract's ``keypoints.csv`` (missing detections are left out)."""
+    lines = ["time_s,view,joint,x_px,y_px,confidence"]
+    for k, t in enumerate(keypoints.times):
+        for view, array in keypoints.views.items():
+            for j, joint in enumerate(JOINTS):
+                x, y, c = array[k, j]
+                if np.isfinite(x):
+                    lines.append(f"{t:.4f},{view},{joint},{x:.2f},{y:.2f},{c:.3f}")
+    Path(path).write_text("\n".join(lines) + "\n")

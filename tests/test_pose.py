@@ -1,0 +1,186 @@
+"""Pose estimation on real footage no one here wrote: the sports2d and pose2sim demo videos.
+
+`make test` fetches both wheels into the cache (`make footage`) and the ONNX models
+(`make models`); these tests then read the videos out of the wheels.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from estimation import InputError
+from estimation.bundle import video_bundle_keypoints
+from estimation.calibration import Camera, camera_to_toml_table
+from estimation.geometry import project_points, triangulate_dlt, undistort_points
+from estimation.pose import BlazePose, ModelStore, default_model_dir
+from estimation.tables import JOINT_INDEX, JOINTS
+
+FOOTAGE = Path(os.environ.get("ACLPRESS_FOOTAGE", Path.home() / ".cache" / "aclpress" / "wheels"))
+SPORTS2D = FOOTAGE / "sports2d-0.8.34-py3-none-any.whl"
+POSE2SIM = FOOTAGE / "pose2sim-0.10.49-py3-none-any.whl"
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    missing = [w.name for w in (SPORTS2D, POSE2SIM) if not w.is_file()]
+    if missing:
+        pytest.fail(f"test footage missing ({', '.join(missing)} in {FOOTAGE}): run `make footage`")
+    folder = tmp_path_factory.mktemp("footage")
+    with zipfile.ZipFile(SPORTS2D) as wheel:
+        (folder / "demo.mp4").write_bytes(wheel.read("Sports2D/Demo/demo.mp4"))
+    with zipfile.ZipFile(POSE2SIM) as wheel:
+        for k in range(1, 5):
+            (folder / f"cam0{k}.mp4").write_bytes(wheel.read(f"Pose2Sim/Demo_SinglePerson/videos/cam0{k}.mp4"))
+        (folder / "Calib.qca.txt").write_bytes(wheel.read("Pose2Sim/Demo_SinglePerson/calibration/Calib.qca.txt"))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def models() -> ModelStore:
+    return ModelStore()
+
+
+def read_qca(path: Path) -> list[Camera]:
+    """Qualisys .qca.txt cameras (test fixture format): intrinsics in 1/64 px, pose as camera orientation
+    and centre in mm; camera axes differ from OpenCV's by a half turn about x. The convention was picked
+    by the data: it is the only one of the four that puts the subject in front of every camera."""
+    cameras = []
+    for node in ET.parse(path).getroot().iter("camera"):
+        fov, pose, lens = (node.find(k).attrib for k in ("fov_video", "transform", "intrinsic"))
+        left, top = float(fov["left"]), float(fov["top"])
+        size = (int(float(fov["right"]) - left + 1), int(float(fov["bottom"]) - top + 1))
+        matrix = np.array(
+            [
+                [float(lens["focalLengthU"]) / 64, 0, float(lens["centerPointU"]) / 64 - left],
+                [0, float(lens["focalLengthV"]) / 64, float(lens["centerPointV"]) / 64 - top],
+                [0, 0, 1],
+            ]
+        )
+        distortion = np.array(
+            [
+                float(lens[k])
+                for k in ("radialDistortion1", "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2")
+            ]
+            + [0.0]
+        )
+        rotation = np.diag([1.0, -1.0, -1.0]) @ np.array([[float(pose[f"r{a}{b}"]) for b in "123"] for a in "123"])
+        centre = np.array([float(pose[k]) for k in "xyz"]) / 1000.0
+        cameras.append(Camera(node.attrib["serial"], matrix, distortion, rotation, -rotation @ centre, size))
+    return cameras
+
+
+def _track(models: ModelStore, video: Path, frames: int) -> np.ndarray:
+    capture, tracker, out = cv2.VideoCapture(str(video)), BlazePose(models), []
+    for _ in range(frames):
+        ok, frame = capture.read()
+        if not ok:
+            break
+        out.append(tracker(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)))
+    capture.release()
+    return np.asarray(out)
+
+
+def test_it_finds_hips_knees_and_ankles_where_the_person_is(footage, models) -> None:
+    joints = _track(models, footage / "demo.mp4", 60)
+    # Frames 40-60 of the sports2d demo: the athlete on the box (left person, pixels 500-780 x 80-480;
+    # measured 550-718 x 109-437), not the walker on the right (x > 1300).
+    last = joints[40:]
+    assert np.all(np.isfinite(last[..., 0]))
+    assert np.all((last[..., 0] > 500) & (last[..., 0] < 780)), last[..., 0].min(axis=0)
+    assert np.all((last[..., 1] > 80) & (last[..., 1] < 480))
+    # Anatomical order down the image: shoulders above hips above knees above ankles.
+    y = {name: np.median(last[:, JOINT_INDEX[name], 1]) for name in JOINTS}
+    for side in ("left", "right"):
+        assert y[f"shoulder_{side}"] < y[f"hip_{side}"] < y[f"knee_{side}"] < y[f"ankle_{side}"]
+
+
+def test_held_out_views_agree_with_the_triangulated_hip(footage, models) -> None:
+    cameras = read_qca(footage / "Calib.qca.txt")
+    hips = []
+    for cam in cameras:
+        joints = _track(models, footage / f"{cam.name}.mp4", 100)
+        hips.append(0.5 * (joints[:, JOINT_INDEX["hip_left"], :2] + joints[:, JOINT_INDEX["hip_right"], :2]))
+    hips = np.asarray(hips)
+    observed = np.stack([undistort_points(c, hips[v]) for v, c in enumerate(cameras)])
+    medians = []
+    for pair, held in (((0, 1), (2, 3)), ((2, 3), (0, 1))):
+        world = triangulate_dlt(np.stack([cameras[p].extrinsic for p in pair]), observed[list(pair)])
+        for v in held:
+            medians.append(float(np.nanmedian(np.linalg.norm(project_points(cameras[v], world) - hips[v], axis=1))))
+    print(f"held-out-view median hip error, px: {np.round(medians, 1)}")
+    # Measured 12-60 px: the hip joint centre is a point inside the body that each view places a few
+    # centimetres differently (3 cm = 15 px at 3.3 m and f = 1680 px). A wrong crop, rotation or
+    # calibration convention gives 130 to 1500 px.
+    assert max(medians) < 80.0
+    assert np.median(medians) < 45.0
+
+
+def _stereo_bundle(footage: Path, folder: Path) -> Path:
+    cameras = [c for c in read_qca(footage / "Calib.qca.txt") if c.name in ("cam03", "cam04")]
+    folder.mkdir()
+    lines = []
+    for cam in cameras:
+        lines.append(f"[{cam.name}]")
+        for key, value in camera_to_toml_table(cam).items():
+            lines.append(f"{key} = {str(value).lower() if isinstance(value, bool) else json.dumps(value)}")
+        shutil.copy(footage / f"{cam.name}.mp4", folder / f"{cam.name}.mp4")
+    (folder / "calibration.toml").write_text("\n".join(lines) + "\n")
+    trial = {
+        "format": "aclpress-trial/1",
+        "leg": "left",
+        "calibration": "calibration.toml",
+        "views": {c.name: f"{c.name}.mp4" for c in cameras},
+    }
+    (folder / "trial.json").write_text(json.dumps(trial))
+    return folder
+
+
+def test_a_video_bundle_gives_keypoints_for_every_view(footage, tmp_path) -> None:
+    keypoints = video_bundle_keypoints(_stereo_bundle(footage, tmp_path / "bundle"))
+    assert set(keypoints.views) == {"cam03", "cam04"}
+    assert keypoints.times.size == 100
+    np.testing.assert_allclose(np.diff(keypoints.times), 1 / 60, rtol=1e-6)  # frame / container fps
+    for array in keypoints.views.values():
+        assert np.isfinite(array[:, JOINT_INDEX["hip_left"], 0]).mean() > 0.95
+
+
+def test_bad_videos_end_in_sentences(footage, tmp_path) -> None:
+    bundle = _stereo_bundle(footage, tmp_path / "bundle")
+    data = (bundle / "cam04.mp4").read_bytes()
+    (bundle / "cam04.mp4").write_bytes(data[: len(data) // 3])
+    with pytest.raises(InputError, match="cam04.mp4|truncated|different numbers of frames|cannot|not a video"):
+        video_bundle_keypoints(bundle)
+    shutil.copy(footage / "demo.mp4", bundle / "cam04.mp4")
+    with pytest.raises(InputError, match=r"different numbers of frames \(cam03.mp4 100, cam04.mp4 230\)"):
+        video_bundle_keypoints(bundle)
+    writer = cv2.VideoWriter(str(bundle / "cam04.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 60.0, (320, 240))
+    for _ in range(100):
+        writer.write(np.zeros((240, 320, 3), dtype=np.uint8))
+    writer.release()
+    doc = json.loads((bundle / "trial.json").read_text())
+    doc["views"]["cam04"] = "cam04.avi"
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    with pytest.raises(
+        InputError, match=r"cam04.avi: frames are 320x240 per view but the calibration is for 1088x1920"
+    ):
+        video_bundle_keypoints(bundle)
+
+
+def test_a_missing_or_corrupt_model_is_an_actionable_error(tmp_path) -> None:
+    with pytest.raises(InputError, match="pose models are missing .* run `make models`"):
+        ModelStore(tmp_path)
+    for path in default_model_dir().iterdir():
+        shutil.copy(path, tmp_path / path.name)
+    damaged = tmp_path / "pose_detection.onnx"
+    damaged.write_bytes(damaged.read_bytes()[:-10] + b"0123456789")
+    with pytest.raises(InputError, match="pose_detection.onnx is missing or corrupt"):
+        ModelStore(tmp_path)
