@@ -112,6 +112,12 @@ def _bench(args: argparse.Namespace) -> None:
     bench_main(seed=args.seed, small=args.small, rates=args.camera_hz)
 
 
+def _bench_pose(args: argparse.Namespace) -> None:
+    from .bench_pose import main as bench_pose_main  # noqa: PLC0415
+
+    bench_pose_main(wheel=args.sports2d_wheel, frames=args.frames)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m estimation", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -153,6 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--small", action="store_true")
     bench.add_argument("--camera-hz", type=float, nargs="+", default=[8.0, 30.0])
     bench.set_defaults(handler=_bench)
+    pose = sub.add_parser("bench-pose", help="pose throughput on a 720p stereo recording (decode included)")
+    pose.add_argument(
+        "--sports2d-wheel",
+        type=Path,
+        default=Path.home() / ".cache" / "aclpress" / "wheels" / "sports2d-0.8.34-py3-none-any.whl",
+    )
+    pose.add_argument("--frames", type=int, default=2100)
+    pose.set_defaults(handler=_bench_pose)
     return parser
 
 

@@ -2,12 +2,15 @@
 
 Frames are decoded one at a time with OpenCV's FFmpeg backend, so memory stays bounded
 whatever the recording's length; every view runs its own :class:`~estimation.pose.BlazePose`
-tracker. A ZED side-by-side stream is split down the middle (left half = left camera).
+tracker, each video file on its own thread (OpenCV's decoder and ONNX Runtime release the
+GIL, so a stereo pair uses two cores). A ZED side-by-side stream is split down the middle
+(left half = left camera).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -86,27 +89,30 @@ def video_keypoints(
                 )
         total = next(iter(counts.values()))
         trackers = {c.name: BlazePose(models, region=(regions or {}).get(c.name)) for c in cameras}
-        arrays = {c.name: [] for c in cameras}
         streams = {view: _read(o[0]) for view, o in opened.items()}
-        index = 0
-        while True:
-            frames = {}
-            for view, stream in streams.items():
-                frame = next(stream, None)
-                if frame is None:
-                    break
-                if view == "stereo":
-                    half = frame.shape[1] // 2
-                    frames[cameras[0].name], frames[cameras[1].name] = frame[:, :half], frame[:, half:]
-                else:
-                    frames[view] = frame
-            if len(frames) < len(cameras):
-                break
-            for name, frame in frames.items():
-                arrays[name].append(trackers[name](np.ascontiguousarray(frame)))
-            if progress is not None and total > 0 and index % 25 == 0:
-                progress(index / total)
-            index += 1
+        done = [0]
+
+        def track(view: str) -> dict[str, list[np.ndarray]]:
+            """One decoded stream through its tracker(s); decode and inference release the GIL."""
+            names_here = [c.name for c in cameras] if view == "stereo" else [view]
+            found = {name: [] for name in names_here}
+            for frame in streams[view]:
+                parts = (
+                    [frame[:, : frame.shape[1] // 2], frame[:, frame.shape[1] // 2 :]] if view == "stereo" else [frame]
+                )
+                for name, part in zip(names_here, parts, strict=True):
+                    found[name].append(trackers[name](np.ascontiguousarray(part)))
+                done[0] += 1
+                if progress is not None and total > 0 and done[0] % 25 == 0:
+                    progress(min(done[0] / (total * len(streams)), 1.0))
+            return found
+
+        # One thread per video file: views are independent trackers, so two cameras use two cores.
+        with ThreadPoolExecutor(max_workers=len(streams)) as pool:
+            results = list(pool.map(track, list(streams)))
+        arrays = {name: frames for result in results for name, frames in result.items()}
+        shortest = min(len(frames) for frames in arrays.values())
+        arrays = {name: frames[:shortest] for name, frames in arrays.items()}
     finally:
         for capture, *_ in opened.values():
             capture.release()

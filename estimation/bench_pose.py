@@ -1,0 +1,69 @@
+"""``python -m estimation bench-pose``: pose throughput on a 720p stereo recording, decode included.
+
+Writes a 35-s, 30-fps stereo pair (2,100 frame pairs) at 1280x720 per view from the sports2d
+demo video (real footage, looped; the tracker re-detects at each loop), runs :func:`estimation.video.video_keypoints` on it and
+prints views per second and the process's peak memory. Target: >= 60 views/s (faster than the
+recording plays) and < 1.5 GB.
+"""
+
+from __future__ import annotations
+
+import resource
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .calibration import Camera
+from .video import video_keypoints
+
+SIZE = (1280, 720)
+
+
+def _stereo_pair(source: Path, folder: Path, frames: int) -> dict[str, Path]:
+    """Loop the clip (one frame in memory at a time, so the peak measures the pipeline, not this)."""
+    paths = {"left": folder / "left.avi", "right": folder / "right.avi"}
+    writers = {v: cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, SIZE) for v, p in paths.items()}
+    capture = cv2.VideoCapture(str(source))
+    written = 0
+    while written < frames:
+        ok, frame = capture.read()
+        if not ok:
+            capture.release()
+            capture = cv2.VideoCapture(str(source))
+            continue
+        frame = cv2.resize(frame, SIZE, interpolation=cv2.INTER_AREA)
+        writers["left"].write(frame)
+        writers["right"].write(np.ascontiguousarray(frame[:, ::-1]))
+        written += 1
+    capture.release()
+    for writer in writers.values():
+        writer.release()
+    return paths
+
+
+def main(*, wheel: Path, frames: int = 2100) -> None:
+    k = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
+    cameras = [
+        Camera("left", k, np.zeros(5), np.eye(3), np.zeros(3), SIZE),
+        Camera("right", k, np.zeros(5), np.eye(3), np.array([-0.12, 0, 0]), SIZE),
+    ]
+    with tempfile.TemporaryDirectory(prefix="aclpress-bench-pose-") as tmp:
+        folder = Path(tmp)
+        with zipfile.ZipFile(wheel) as archive:
+            (folder / "demo.mp4").write_bytes(archive.read("Sports2D/Demo/demo.mp4"))
+        paths = _stereo_pair(folder / "demo.mp4", folder, frames)
+        start = time.perf_counter()
+        keypoints = video_keypoints(paths, cameras, names={"left": "left.avi", "right": "right.avi"})
+        seconds = time.perf_counter() - start
+    views = 2 * keypoints.times.size
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    found = float(np.mean([np.isfinite(a[:, 0, 0]).mean() for a in keypoints.views.values()]))
+    print(
+        f"{keypoints.times.size} stereo frame pairs at {SIZE[0]}x{SIZE[1]}: {seconds:.1f} s, "
+        f"{views / seconds:.1f} views/s (target 60), peak memory {peak_mb:.0f} MB (target 1536); "
+        f"hip found in {100 * found:.1f} % of views"
+    )
