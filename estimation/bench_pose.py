@@ -1,8 +1,9 @@
 """``python -m estimation bench-pose``: pose throughput on a 720p stereo recording, decode included.
 
 Writes a 35-s, 30-fps stereo pair (2,100 frame pairs) at 1280x720 per view from the sports2d
-demo video (real footage, looped; the tracker re-detects at each loop), runs :func:`estimation.video.video_keypoints` on it and
-prints views per second and the process's peak memory. Target: >= 60 views/s (faster than the
+demo video (real footage, looped; the tracker re-detects at each loop), runs
+:func:`estimation.video.video_keypoints` on it and prints views per second and the process's
+peak memory. Target: >= 60 views/s (faster than the
 recording plays) and < 1.5 GB.
 """
 
