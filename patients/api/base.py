@@ -6,7 +6,7 @@ existence is not disclosed.
 
 from __future__ import annotations
 
-from rest_framework import viewsets
+from rest_framework import mixins, viewsets
 
 from patients.models import clinic_ids
 
@@ -21,3 +21,16 @@ class ClinicScopedViewSet(viewsets.GenericViewSet):
     def scoped(self, queryset, clinic_field: str):
         """Another model's queryset limited to the caller's clinics (for related-field choices)."""
         return queryset.filter(**{f"{clinic_field}__in": clinic_ids(self.request.user)})
+
+
+class ClinicScopedModelViewSet(
+    mixins.ListModelMixin,
+    mixins.RetrieveModelMixin,
+    mixins.CreateModelMixin,
+    mixins.UpdateModelMixin,
+    mixins.DestroyModelMixin,
+    ClinicScopedViewSet,
+):
+    """List, read, create, PATCH and delete (no PUT: clients send only what changes)."""
+
+    http_method_names = ["get", "post", "patch", "delete", "head", "options"]

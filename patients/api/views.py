@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from rest_framework import mixins
 
-from patients.api.base import ClinicScopedViewSet
+from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.api.serializers import ClinicSerializer, MachineSerializer, PatientSerializer
 from patients.models import Clinic, Machine, Patient
 
@@ -26,15 +26,7 @@ class MachineViewSet(
     http_method_names = ["get", "post", "patch", "head", "options"]
 
 
-class PatientViewSet(
-    mixins.ListModelMixin,
-    mixins.RetrieveModelMixin,
-    mixins.CreateModelMixin,
-    mixins.UpdateModelMixin,
-    mixins.DestroyModelMixin,
-    ClinicScopedViewSet,
-):
+class PatientViewSet(ClinicScopedModelViewSet):
     queryset = Patient.objects.select_related("clinic")
     serializer_class = PatientSerializer
     filterset_fields = ["clinic", "group", "involved_leg"]
-    http_method_names = ["get", "post", "patch", "delete", "head", "options"]

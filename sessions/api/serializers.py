@@ -32,39 +32,32 @@ class SessionSerializer(serializers.ModelSerializer):
         return value
 
 
+TRIAL_FIELDS = [
+    "id",
+    "session",
+    "leg",
+    "load_fraction_bw",
+    "weight_mass_kg",
+    "machine",
+    "status",
+    "progress",
+    "error",
+    "created",
+    "modified",
+    "processed_at",
+    "calibration_name",
+]
+
+
 class TrialSerializer(serializers.ModelSerializer):
     session = _Scoped(Session, "patient__clinic")
     machine = _Scoped(Machine, "clinic", required=False, allow_null=True)
 
     class Meta:
         model = Trial
-        fields = [
-            "id",
-            "session",
-            "leg",
-            "load_fraction_bw",
-            "weight_mass_kg",
-            "machine",
-            "status",
-            "progress",
-            "error",
-            "created",
-            "modified",
-            "processed_at",
-            "calibration_name",
-        ]
-        read_only_fields = [
-            "leg",
-            "load_fraction_bw",
-            "weight_mass_kg",
-            "status",
-            "progress",
-            "error",
-            "created",
-            "modified",
-            "processed_at",
-            "calibration_name",
-        ]
+        fields = TRIAL_FIELDS
+        # A trial is written by uploading its bundle; the API changes none of these directly.
+        read_only_fields = [f for f in TRIAL_FIELDS if f not in ("id", "session", "machine")]
 
 
 class TrialUploadSerializer(serializers.Serializer):

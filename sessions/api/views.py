@@ -8,26 +8,18 @@ from rest_framework.exceptions import ValidationError
 from rest_framework.response import Response
 
 from estimation import InputError
-from patients.api.base import ClinicScopedViewSet
+from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.models import Session, Trial
 from sessions.tasks import enqueue
 
 
-class SessionViewSet(
-    mixins.ListModelMixin,
-    mixins.RetrieveModelMixin,
-    mixins.CreateModelMixin,
-    mixins.UpdateModelMixin,
-    mixins.DestroyModelMixin,
-    ClinicScopedViewSet,
-):
+class SessionViewSet(ClinicScopedModelViewSet):
     queryset = Session.objects.select_related("patient")
     serializer_class = SessionSerializer
     clinic_field = "patient__clinic"
     filterset_fields = ["patient", "week"]
-    http_method_names = ["get", "post", "patch", "delete", "head", "options"]
 
 
 class TrialFilter(django_filters.FilterSet):
