@@ -164,6 +164,7 @@ class Trial:
     image_size: tuple[int, int] | None = None
     patient_id: str | None = None
     week: int | None = None
+    pose_regions: dict[str, tuple[int, int, int, int]] | None = None
 
 
 @dataclass(frozen=True)
@@ -198,6 +199,30 @@ def _name(doc: dict[str, Any], key: str) -> str | None:
         raise InputError("must be a file name", file="trial.json", field=key)
     _check_member_name(value, "trial.json")
     return value
+
+
+def parse_pose_regions(value: Any, *, file: str) -> dict[str, tuple[int, int, int, int]] | None:
+    """``{"camera": [x0, y0, x1, y1], ...}``: where on each view the patient's machine is (pixels)."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise InputError("must map camera names to [x0, y0, x1, y1]", file=file, field="pose_regions")
+    regions = {}
+    for camera, box in value.items():
+        if (
+            not isinstance(box, list)
+            or len(box) != 4
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in box)
+            or box[0] >= box[2]
+            or box[1] >= box[3]
+        ):
+            raise InputError(
+                "must be [x0, y0, x1, y1] in whole pixels with x0 < x1 and y0 < y1",
+                file=file,
+                field=f"pose_regions.{camera}",
+            )
+        regions[str(camera)] = (box[0], box[1], box[2], box[3])
+    return regions
 
 
 def parse_trial_json(data: bytes, *, machine: Machine | None = None) -> Trial:
@@ -269,6 +294,7 @@ def parse_trial_json(data: bytes, *, machine: Machine | None = None) -> Trial:
     week = doc.get("week")
     if week is not None and (isinstance(week, bool) or not isinstance(week, int) or week < 1):
         raise InputError("must be a whole number from 1", file="trial.json", field="week")
+    pose_regions = parse_pose_regions(doc.get("pose_regions"), file="trial.json")
     patient_id = doc.get("patient_id")
     if patient_id is not None and not isinstance(patient_id, str):
         raise InputError("must be a string", file="trial.json", field="patient_id")
@@ -291,6 +317,7 @@ def parse_trial_json(data: bytes, *, machine: Machine | None = None) -> Trial:
         image_size=size,
         patient_id=patient_id,
         week=week,
+        pose_regions=pose_regions,
     )
 
 
@@ -299,6 +326,8 @@ def load_bundle(
     *,
     machine: Machine | None = None,
     calibration: Path | None = None,
+    pose_regions: dict[str, tuple[int, int, int, int]] | None = None,
+    overlay_dir: Path | None = None,
 ) -> TrialData:
     """Read and validate a trial bundle (folder or zip).
 
@@ -310,6 +339,10 @@ def load_bundle(
         Stored machine profile (the web app's); trial.json's ``machine`` block overrides it field by field.
     calibration : Path, optional
         Calibration file to use when trial.json names none (the machine's current calibration).
+    pose_regions : dict, optional
+        The machine's regions of interest per camera, when trial.json gives none (video only).
+    overlay_dir : Path, optional
+        Where pose estimation writes a few frames with the skeleton drawn (video only).
 
     Raises
     ------
@@ -321,8 +354,16 @@ def load_bundle(
         cameras = _read_calibration(source, trial, calibration)
         if source.is_zip and trial.keypoints is None and (trial.views or trial.stereo_video):
             with tempfile.TemporaryDirectory(prefix="aclpress-video-") as tmp:
-                return load_bundle(extract_bundle(Path(path), Path(tmp)), machine=machine, calibration=calibration)
-        keypoints = _read_keypoints(source, trial, cameras)
+                return load_bundle(
+                    extract_bundle(Path(path), Path(tmp)),
+                    machine=machine,
+                    calibration=calibration,
+                    pose_regions=pose_regions,
+                    overlay_dir=overlay_dir,
+                )
+        keypoints = _read_keypoints(
+            source, trial, cameras, pose_regions=trial.pose_regions or pose_regions, overlay_dir=overlay_dir
+        )
         encoder = force = None
         if trial.encoder:
             encoder = read_time_series(source.read(trial.encoder), file=trial.encoder, value_column="counts")
@@ -345,7 +386,7 @@ def video_bundle_keypoints(path: Path | str, *, calibration: Path | None = None)
         frame_times = (
             read_frame_times(source.read(trial.frame_times), file=trial.frame_times) if trial.frame_times else None
         )
-        return _keypoints_from_video(source, trial, cameras, frame_times)
+        return _keypoints_from_video(source, trial, cameras, frame_times, pose_regions=trial.pose_regions)
 
 
 def video_frame_count(path: Path, *, name: str) -> int:
@@ -420,7 +461,13 @@ def _read_calibration(source: BundleSource, trial: Trial, fallback: Path | None)
 
 
 def _keypoints_from_video(
-    source: BundleSource, trial: Trial, cameras: list[Camera], frame_times: np.ndarray | None
+    source: BundleSource,
+    trial: Trial,
+    cameras: list[Camera],
+    frame_times: np.ndarray | None,
+    *,
+    pose_regions: dict[str, tuple[int, int, int, int]] | None = None,
+    overlay_dir: Path | None = None,
 ) -> Keypoints:
     """Pose estimation on the bundle's videos (folder bundles; a zip is unpacked first by load_bundle)."""
     from .video import video_keypoints  # noqa: PLC0415 - onnxruntime only when there is video
@@ -428,7 +475,12 @@ def _keypoints_from_video(
     if trial.stereo_video:
         source.read_check(trial.stereo_video)
         return video_keypoints(
-            source.path / trial.stereo_video, cameras, frame_times=frame_times, names={"stereo": trial.stereo_video}
+            source.path / trial.stereo_video,
+            cameras,
+            frame_times=frame_times,
+            names={"stereo": trial.stereo_video},
+            regions=pose_regions,
+            overlay_dir=overlay_dir,
         )
     missing = [c.name for c in cameras if c.name not in trial.views]
     if missing:
@@ -440,17 +492,28 @@ def _keypoints_from_video(
         cameras,
         frame_times=frame_times,
         names=dict(trial.views),
+        regions=pose_regions,
+        overlay_dir=overlay_dir,
     )
 
 
-def _read_keypoints(source: BundleSource, trial: Trial, cameras: list[Camera]) -> Keypoints:
+def _read_keypoints(
+    source: BundleSource,
+    trial: Trial,
+    cameras: list[Camera],
+    *,
+    pose_regions: dict[str, tuple[int, int, int, int]] | None = None,
+    overlay_dir: Path | None = None,
+) -> Keypoints:
     views = tuple(c.name for c in cameras)
     frame_times = None
     if trial.frame_times:
         frame_times = read_frame_times(source.read(trial.frame_times), file=trial.frame_times)
     if trial.keypoints is None:
         if trial.views or trial.stereo_video:
-            return _keypoints_from_video(source, trial, cameras, frame_times)
+            return _keypoints_from_video(
+                source, trial, cameras, frame_times, pose_regions=pose_regions, overlay_dir=overlay_dir
+            )
         raise InputError("names neither keypoints nor video", file="trial.json", field="keypoints")
     if isinstance(trial.keypoints, str):
         kp = read_keypoints_csv(source.read(trial.keypoints), file=trial.keypoints, views=views)

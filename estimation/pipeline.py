@@ -403,6 +403,8 @@ def run_trial(
     method: str = "default",
     machine: Machine | None = None,
     calibration: Path | None = None,
+    pose_regions: dict[str, tuple[int, int, int, int]] | None = None,
+    overlay_dir: Path | None = None,
 ) -> dict[str, Any]:
     """Estimate one trial bundle and score it where it has sensors.
 
@@ -417,6 +419,11 @@ def run_trial(
         Stored machine profile; trial.json's ``machine`` block overrides it field by field.
     calibration : path, optional
         Calibration to use when the bundle has none.
+    pose_regions : dict, optional
+        The machine's region of interest per camera for pose estimation (video bundles),
+        when trial.json gives none.
+    overlay_dir : path, optional
+        Where pose estimation writes a few frames with the skeleton drawn (video bundles).
 
     Returns
     -------
@@ -428,6 +435,8 @@ def run_trial(
     InputError
         Malformed or unusable input, with a message naming the file, row and field.
     """
-    data = load_bundle(bundle, machine=machine, calibration=calibration)
+    data = load_bundle(
+        bundle, machine=machine, calibration=calibration, pose_regions=pose_regions, overlay_dir=overlay_dir
+    )
     kin = estimate_kinematics(data, method=method)
     return build_result(data, kin)

@@ -49,6 +49,8 @@ def video_keypoints(
     regions: dict[str, tuple[int, int, int, int]] | None = None,
     progress: Callable[[float], None] | None = None,
     names: dict[str, str] | None = None,
+    overlay_dir: Path | None = None,
+    overlay_count: int = 3,
 ) -> Keypoints:
     """Run pose estimation on every view and return :class:`~estimation.tables.Keypoints`.
 
@@ -66,6 +68,9 @@ def video_keypoints(
         Called with the fraction of frames done.
     names : dict, optional
         Bundle file name per camera (or ``"stereo"``) for error messages.
+    overlay_dir : Path, optional
+        Where to write ``overlay_<camera>_<frame>.png``: ``overlay_count`` frames per view,
+        evenly spaced, with the detected skeleton drawn (for the trial page).
     """
     models = models or ModelStore()
     names = names or {}
@@ -96,12 +101,15 @@ def video_keypoints(
             """One decoded stream through its tracker(s); decode and inference release the GIL."""
             names_here = [c.name for c in cameras] if view == "stereo" else [view]
             found = {name: [] for name in names_here}
-            for frame in streams[view]:
+            keep = set(np.linspace(0, max(total - 1, 0), overlay_count).round().astype(int)) if overlay_dir else set()
+            for index, frame in enumerate(streams[view]):
                 parts = (
                     [frame[:, : frame.shape[1] // 2], frame[:, frame.shape[1] // 2 :]] if view == "stereo" else [frame]
                 )
                 for name, part in zip(names_here, parts, strict=True):
                     found[name].append(trackers[name](np.ascontiguousarray(part)))
+                    if index in keep:
+                        write_overlay(part, found[name][-1], Path(overlay_dir) / f"overlay_{name}_{index:05d}.png")
                 done[0] += 1
                 if progress is not None and total > 0 and done[0] % 25 == 0:
                     progress(min(done[0] / (total * len(streams)), 1.0))
@@ -136,6 +144,30 @@ def video_keypoints(
             raise InputError(f"has {frame_times.size} frames but the videos have {decoded}", field="frame_times")
         times = frame_times[:decoded]
     return Keypoints(times=times, views=views)
+
+
+_BONES = [("shoulder_left", "shoulder_right"), ("hip_left", "hip_right")] + [
+    (f"{a}_{side}", f"{b}_{side}")
+    for side in ("left", "right")
+    for a, b in (("shoulder", "hip"), ("hip", "knee"), ("knee", "ankle"))
+]
+
+
+def write_overlay(image: np.ndarray, joints: np.ndarray, path: Path, *, width: int = 640) -> None:
+    """A downscaled PNG of one RGB frame with the detected skeleton (left side red, right side blue)."""
+    scale = width / image.shape[1]
+    canvas = cv2.cvtColor(cv2.resize(image, (width, round(image.shape[0] * scale))), cv2.COLOR_RGB2BGR)
+    index = {name: j for j, name in enumerate(JOINTS)}
+    for a, b in _BONES:
+        pa, pb = joints[index[a], :2] * scale, joints[index[b], :2] * scale
+        if np.all(np.isfinite(pa)) and np.all(np.isfinite(pb)):
+            cv2.line(canvas, tuple(int(v) for v in pa), tuple(int(v) for v in pb), (255, 255, 255), 2, cv2.LINE_AA)
+    for j, name in enumerate(JOINTS):
+        if np.all(np.isfinite(joints[j, :2])):
+            colour = (0, 0, 255) if name.endswith("left") else (255, 0, 0)
+            cv2.circle(canvas, tuple(int(v) for v in joints[j, :2] * scale), 4, colour, -1, cv2.LINE_AA)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), canvas)
 
 
 def write_keypoints_csv(keypoints: Keypoints, path: Path) -> None:

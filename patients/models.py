@@ -12,6 +12,7 @@ from django.core.validators import MaxValueValidator, MinValueValidator, RegexVa
 from django.db import models
 
 import estimation
+from estimation.bundle import parse_pose_regions
 from estimation.calibration import parse_calibration
 
 
@@ -71,6 +72,9 @@ class Machine(models.Model):
     viscous_ns_per_m = models.FloatField(default=0.0, validators=[MinValueValidator(0)])
     moving_mass_fraction = models.FloatField(default=1.0, validators=[MinValueValidator(0), MaxValueValidator(1.5)])
     calibration = models.FileField(upload_to=calibration_path, blank=True)
+    #: Per camera name, [x0, y0, x1, y1] in pixels: where the machine is, so pose estimation tracks
+    #: the patient on it and not a bystander.
+    pose_regions = models.JSONField(default=dict, blank=True)
     calibration_sha256 = models.CharField(max_length=64, blank=True, editable=False)
 
     class Meta:
@@ -95,6 +99,12 @@ class Machine(models.Model):
             viscous_ns_per_m=self.viscous_ns_per_m,
             moving_mass_fraction=self.moving_mass_fraction,
         )
+
+    def clean(self) -> None:
+        try:
+            parse_pose_regions(self.pose_regions or None, file="machine")
+        except estimation.InputError as exc:
+            raise ValidationError({"pose_regions": exc.detail}) from exc
 
     def set_calibration(self, name: str, data: bytes) -> None:
         """Store a new calibration file (validated by the estimation core's reader first)."""

@@ -190,9 +190,29 @@ def import_path(session: Session, path: Path, *, machine: Machine | None = None)
 
 def materialize(trial: Trial, folder: Path) -> Path:
     """Lay a stored trial's files out as a bundle folder for the estimation core."""
-    for record in trial.files.all():
+    for record in trial.files.exclude(kind="overlay"):
         target = folder / record.name
         target.parent.mkdir(parents=True, exist_ok=True)
         with record.file.open("rb") as src, open(target, "wb") as dst:
             shutil.copyfileobj(src, dst, _CHUNK)
     return folder
+
+
+def store_overlays(trial: Trial, paths: list[Path]) -> None:
+    """Replace the trial's overlay frames (skeleton drawn) with those of the run that just worked."""
+    if not paths:
+        return
+    with transaction.atomic():
+        trial.files.filter(kind="overlay").delete()
+        for path in paths:
+            record = TrialFile(
+                trial=trial,
+                kind="overlay",
+                name=f"overlays/{path.name}",
+                original_name=path.name,
+                size=path.stat().st_size,
+                sha256=_sha256(path),
+            )
+            with open(path, "rb") as handle:
+                record.file.save(path.name, File(handle), save=False)
+            record.save()

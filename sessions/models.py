@@ -110,6 +110,7 @@ class TrialFile(models.Model):
             "keypoints",
             "encoder",
             "force_plate",
+            "overlay",
             "other",
         )
     ]

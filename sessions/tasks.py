@@ -22,7 +22,7 @@ from django.utils import timezone
 import estimation
 from estimation import InputError
 
-from .bundles import machine_calibration, materialize
+from .bundles import machine_calibration, materialize, store_overlays
 from .models import EstimationRun, Trial
 
 log = logging.getLogger(__name__)
@@ -59,10 +59,20 @@ def process_trial(trial_id: int, method: str = "default") -> str:
         with tempfile.TemporaryDirectory(prefix=f"aclpress-trial-{trial.pk}-") as tmp:
             bundle = materialize(trial, Path(tmp))
             trial.report_progress(0.2)
+            overlays = Path(tmp) / "overlays"
             with machine_calibration(trial.machine) as calibration:
                 machine = trial.machine.as_estimation_machine() if trial.machine else None
-                result = estimation.run_trial(bundle, method=method, machine=machine, calibration=calibration)
-                run.parameters = {"machine": result["machine"]}
+                regions = (trial.machine.pose_regions or None) if trial.machine else None
+                result = estimation.run_trial(
+                    bundle,
+                    method=method,
+                    machine=machine,
+                    calibration=calibration,
+                    pose_regions=regions,
+                    overlay_dir=overlays,
+                )
+                run.parameters = {"machine": result["machine"], "pose_regions": regions}
+            store_overlays(trial, sorted(overlays.glob("*.png")))
     except InputError as exc:
         return _fail(trial, run, str(exc))
     except SoftTimeLimitExceeded:

@@ -190,3 +190,12 @@ def test_a_zip_that_unpacks_beyond_the_limit_is_refused(clinic_world, tmp_path) 
     response = _upload(owner, clinic_world["session_a"], archive)
     assert response.status_code == 400 and "byte limit" in json.dumps(response.json())
     assert Trial.objects.count() == 0
+
+
+def test_a_machines_pose_regions_are_validated(clinic_world) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    url = f"/api/v1/machines/{clinic_world['machine_a'].pk}/"
+    bad = owner.patch(url, {"pose_regions": {"left": [10, 10, 5, 20]}}, format="json")
+    assert bad.status_code == 400 and "x0 < x1" in json.dumps(bad.json())
+    good = owner.patch(url, {"pose_regions": {"left": [0, 100, 900, 700]}}, format="json")
+    assert good.status_code == 200 and good.json()["pose_regions"] == {"left": [0, 100, 900, 700]}

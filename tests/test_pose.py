@@ -23,6 +23,9 @@ from estimation.calibration import Camera, camera_to_toml_table
 from estimation.geometry import project_points, triangulate_dlt, undistort_points
 from estimation.pose import BlazePose, ModelStore, default_model_dir
 from estimation.tables import JOINT_INDEX, JOINTS
+from sessions.bundles import import_path
+from sessions.models import Trial
+from sessions.tasks import process_trial
 
 FOOTAGE = Path(os.environ.get("ACLPRESS_FOOTAGE", Path.home() / ".cache" / "aclpress" / "wheels"))
 SPORTS2D = FOOTAGE / "sports2d-0.8.34-py3-none-any.whl"
@@ -184,3 +187,28 @@ def test_a_missing_or_corrupt_model_is_an_actionable_error(tmp_path) -> None:
     damaged.write_bytes(damaged.read_bytes()[:-10] + b"0123456789")
     with pytest.raises(InputError, match="pose_detection.onnx is missing or corrupt"):
         ModelStore(tmp_path)
+
+
+def test_the_machines_region_of_interest_picks_the_patient_not_the_bystander(footage, models) -> None:
+    capture = cv2.VideoCapture(str(footage / "demo.mp4"))
+    frames = [cv2.cvtColor(capture.read()[1], cv2.COLOR_BGR2RGB) for _ in range(60)]
+    capture.release()
+    # A region around the walker on the right of the sports2d demo instead of the athlete on the box.
+    tracker = BlazePose(models, region=(1150, 350, 1768, 994))
+    hips = np.asarray([tracker(f)[JOINT_INDEX["hip_left"]] for f in frames[40:]])
+    assert np.all(np.isfinite(hips[:, 0])) and np.all(hips[:, 0] > 1150)
+
+
+def test_a_video_trial_runs_in_the_worker_and_keeps_overlay_frames(footage, tmp_path, clinic_world) -> None:
+    trial = import_path(clinic_world["session_a"], _stereo_bundle(footage, tmp_path / "bundle"))
+    trial.queue()
+    assert process_trial(trial.pk) == "done"
+    trial.refresh_from_db()
+    assert trial.status == Trial.DONE
+    assert trial.current_run.result["quality"]["frames"] == 100
+    overlays = trial.files.filter(kind="overlay")
+    assert sorted(o.name for o in overlays) == [
+        f"overlays/overlay_{cam}_{i:05d}.png" for cam in ("cam03", "cam04") for i in (0, 50, 99)
+    ]
+    image = cv2.imdecode(np.frombuffer(overlays[0].file.read(), np.uint8), cv2.IMREAD_COLOR)
+    assert image.shape[1] == 640

@@ -2,6 +2,8 @@ from __future__ import annotations
 
 from rest_framework import serializers
 
+from estimation import InputError
+from estimation.bundle import parse_pose_regions
 from patients.models import Clinic, Machine, Patient, clinic_ids
 
 
@@ -48,9 +50,17 @@ class MachineSerializer(serializers.ModelSerializer):
             "viscous_ns_per_m",
             "moving_mass_fraction",
             "calibration_sha256",
+            "pose_regions",
         ]
         read_only_fields = ["calibration_sha256"]
         validators = []  # (clinic, name) is checked in validate(), after the clinic default
+
+    def validate_pose_regions(self, value):
+        try:
+            parse_pose_regions(value or None, file="machine")
+        except InputError as exc:
+            raise serializers.ValidationError(exc.detail) from exc
+        return value
 
     def validate(self, attrs):
         attrs = with_default_clinic(self, super().validate(attrs))
