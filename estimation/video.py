@@ -18,7 +18,7 @@ import numpy as np
 
 from .calibration import Camera
 from .errors import InputError
-from .pose import BlazePose, ModelStore
+from .pose import ModelStore, make_estimator
 from .tables import JOINTS, Keypoints
 
 
@@ -93,7 +93,7 @@ def video_keypoints(
                     file=names.get(view, paths[view].name),
                 )
         total = next(iter(counts.values()))
-        trackers = {c.name: BlazePose(models, region=(regions or {}).get(c.name)) for c in cameras}
+        trackers = {c.name: make_estimator(models, region=(regions or {}).get(c.name)) for c in cameras}
         streams = {view: _read(o[0]) for view, o in opened.items()}
         done = [0]
 

@@ -15,13 +15,15 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import onnx
 import pytest
+from onnx import TensorProto, helper
 
 from estimation import InputError
 from estimation.bundle import video_bundle_keypoints
 from estimation.calibration import Camera, camera_to_toml_table
 from estimation.geometry import project_points, triangulate_dlt, undistort_points
-from estimation.pose import BlazePose, ModelStore, default_model_dir
+from estimation.pose import BlazePose, ModelStore, Roi, TopDownConfig, TopDownOnnx, default_model_dir
 from estimation.tables import JOINT_INDEX, JOINTS
 from sessions.bundles import import_path
 from sessions.models import Trial
@@ -212,3 +214,86 @@ def test_a_video_trial_runs_in_the_worker_and_keeps_overlay_frames(footage, tmp_
     ]
     image = cv2.imdecode(np.frombuffer(overlays[0].file.read(), np.uint8), cv2.IMREAD_COLOR)
     assert image.shape[1] == 640
+
+
+def _simcc_model(folder: Path, *, width: int, height: int, peaks: dict[int, tuple[int, int]], k: int = 17) -> Path:
+    """An ONNX model with SimCC outputs that ignore the image: keypoint i peaks at crop pixel peaks[i]."""
+    ratio = 2
+    xs = np.zeros((1, k, width * ratio), np.float32)
+    ys = np.zeros((1, k, height * ratio), np.float32)
+    for i in range(k):
+        px, py = peaks.get(i, (width // 2, height // 2))
+        xs[0, i, px * ratio], ys[0, i, py * ratio] = 0.9, 0.8
+    nodes = [
+        helper.make_node(
+            "Constant", [], ["simcc_x"], value=helper.make_tensor("x", TensorProto.FLOAT, xs.shape, xs.ravel())
+        ),
+        helper.make_node(
+            "Constant", [], ["simcc_y"], value=helper.make_tensor("y", TensorProto.FLOAT, ys.shape, ys.ravel())
+        ),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "simcc",
+        [helper.make_tensor_value_info("input", TensorProto.FLOAT, [1, 3, height, width])],
+        [
+            helper.make_tensor_value_info("simcc_x", TensorProto.FLOAT, xs.shape),
+            helper.make_tensor_value_info("simcc_y", TensorProto.FLOAT, ys.shape),
+        ],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    onnx.save(model, folder / "simcc.onnx")
+    coco = {
+        "shoulder_left": 5,
+        "shoulder_right": 6,
+        "hip_left": 11,
+        "hip_right": 12,
+        "knee_left": 13,
+        "knee_right": 14,
+        "ankle_left": 15,
+        "ankle_right": 16,
+    }
+    config = {
+        "format": "aclpress-pose-model/1",
+        "model": "simcc.onnx",
+        "output": "simcc",
+        "input_size": [width, height],
+        "simcc_split_ratio": ratio,
+        "keypoints": coco,
+    }
+    (folder / "model.json").write_text(json.dumps(config))
+    return folder / "model.json"
+
+
+def test_a_top_down_simcc_model_maps_crop_pixels_back_to_the_image(models, tmp_path) -> None:
+    width, height = 192, 256
+    config = TopDownConfig.read(_simcc_model(tmp_path, width=width, height=height, peaks={11: (0, 0)}))
+    estimator = TopDownOnnx(models, config)
+    roi = Roi(cx=500.0, cy=300.0, size=400.0, rotation=0.3)
+    points = estimator.keypoints_in(np.zeros((720, 1280, 3), np.uint8), roi)
+    # Every keypoint at the crop centre lands on the region's centre ...
+    np.testing.assert_allclose(points[5, :2], [500.0, 300.0], atol=1e-6)
+    # ... and the crop's corner at c + R(rotation) (-w/2, -h/2) / scale, scale = min(w, h) / size.
+    scale = min(width, height) / 400.0
+    c, s = np.cos(0.3), np.sin(0.3)
+    expected = np.array([500.0, 300.0]) + np.array([[c, -s], [s, c]]) @ np.array([-width / 2, -height / 2]) / scale
+    np.testing.assert_allclose(points[11, :2], expected, atol=1e-6)
+    np.testing.assert_allclose(points[11, 2], 0.8)  # the smaller of the two peaks
+
+
+def test_a_bad_pose_model_file_is_named(tmp_path) -> None:
+    (tmp_path / "model.json").write_text(json.dumps({"format": "aclpress-pose-model/1", "output": "heatmap"}))
+    with pytest.raises(InputError, match="model.json: output: only SimCC outputs"):
+        TopDownConfig.read(tmp_path / "model.json")
+
+
+def test_the_configured_top_down_model_replaces_blazepose_for_video(footage, tmp_path, monkeypatch) -> None:
+    config = _simcc_model(tmp_path, width=192, height=256, peaks={})
+    monkeypatch.setenv("ACLPRESS_POSE_MODEL", str(config))
+    keypoints = video_bundle_keypoints(_stereo_bundle(footage, tmp_path / "bundle"))
+    hips = keypoints.views["cam03"][:, JOINT_INDEX["hip_left"]]
+    ankles = keypoints.views["cam03"][:, JOINT_INDEX["ankle_left"]]
+    # The stand-in model puts every keypoint at the crop centre: the person region's centre.
+    assert np.isfinite(hips[:, 0]).mean() > 0.95
+    np.testing.assert_allclose(hips[:, :2], ankles[:, :2])
