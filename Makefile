@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench clean models footage
+.PHONY: demo test lint bench bench-pose clean models footage mediapipe-venv
 
 # BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
 # Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
@@ -44,6 +44,14 @@ $(MODEL_DIR)/manifest.json: scripts/build_models.py requirements-models.txt
 	fi
 	mkdir -p $(MODEL_DIR)
 	cp $(MODEL_CACHE)/*.onnx $(MODEL_CACHE)/manifest.json $(MODEL_DIR)/
+
+# MediaPipe's own runtime, only for `bench-pose`'s comparison (never needed by tests or the app).
+mediapipe-venv: footage models
+	test -x build/mediapipe-venv/bin/python || $(PYTHON) -m venv build/mediapipe-venv
+	build/mediapipe-venv/bin/python -m pip install --quiet $(CACHE_DIR)/wheels/$(MEDIAPIPE_WHEEL)
+
+bench-pose: $(STAMP) models footage mediapipe-venv
+	$(BIN)/python -m estimation bench-pose --mediapipe-python build/mediapipe-venv/bin/python
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

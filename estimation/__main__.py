@@ -115,7 +115,12 @@ def _bench(args: argparse.Namespace) -> None:
 def _bench_pose(args: argparse.Namespace) -> None:
     from .bench_pose import main as bench_pose_main  # noqa: PLC0415
 
-    bench_pose_main(wheel=args.sports2d_wheel, frames=args.frames)
+    bench_pose_main(
+        wheel=args.sports2d_wheel,
+        frames=args.frames,
+        mediapipe_python=args.mediapipe_python,
+        pose2sim_wheel=args.pose2sim_wheel,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -166,6 +171,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=Path.home() / ".cache" / "aclpress" / "wheels" / "sports2d-0.8.34-py3-none-any.whl",
     )
     pose.add_argument("--frames", type=int, default=2100)
+    pose.add_argument(
+        "--pose2sim-wheel",
+        type=Path,
+        default=Path.home() / ".cache" / "aclpress" / "wheels" / "pose2sim-0.10.49-py3-none-any.whl",
+    )
+    pose.add_argument("--mediapipe-python", type=Path, help="a python with mediapipe 0.10.14, for the comparison")
     pose.set_defaults(handler=_bench_pose)
     return parser
 

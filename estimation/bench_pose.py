@@ -10,8 +10,10 @@ recording plays) and < 1.5 GB.
 from __future__ import annotations
 
 import resource
+import subprocess
 import tempfile
 import time
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -19,6 +21,7 @@ import cv2
 import numpy as np
 
 from .calibration import Camera
+from .geometry import project_points, triangulate_dlt, undistort_points
 from .video import video_keypoints
 
 SIZE = (1280, 720)
@@ -46,7 +49,55 @@ def _stereo_pair(source: Path, folder: Path, frames: int) -> dict[str, Path]:
     return paths
 
 
-def main(*, wheel: Path, frames: int = 2100) -> None:
+def read_qca(path: Path) -> list[Camera]:
+    """Qualisys .qca.txt cameras (Pose2Sim's demo calibration): intrinsics in 1/64 px, pose as camera
+    orientation and centre in mm; the camera axes differ from OpenCV's by a half turn about x. This is the
+    only one of the four candidate conventions that puts the subject in front of every camera."""
+    cameras = []
+    for node in ET.parse(path).getroot().iter("camera"):
+        fov, pose, lens = (node.find(k).attrib for k in ("fov_video", "transform", "intrinsic"))
+        left, top = float(fov["left"]), float(fov["top"])
+        size = (int(float(fov["right"]) - left + 1), int(float(fov["bottom"]) - top + 1))
+        matrix = np.array(
+            [
+                [float(lens["focalLengthU"]) / 64, 0, float(lens["centerPointU"]) / 64 - left],
+                [0, float(lens["focalLengthV"]) / 64, float(lens["centerPointV"]) / 64 - top],
+                [0, 0, 1],
+            ]
+        )
+        distortion = np.array(
+            [
+                float(lens[k])
+                for k in ("radialDistortion1", "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2")
+            ]
+            + [0.0]
+        )
+        rotation = np.diag([1.0, -1.0, -1.0]) @ np.array([[float(pose[f"r{a}{b}"]) for b in "123"] for a in "123"])
+        centre = np.array([float(pose[k]) for k in "xyz"]) / 1000.0
+        cameras.append(Camera(node.attrib["serial"], matrix, distortion, rotation, -rotation @ centre, size))
+    return cameras
+
+
+def held_out_errors(cameras: list[Camera], hips: np.ndarray) -> list[float]:
+    """Median px error of the hip triangulated from cameras (0, 1) in 2 and 3, and from (2, 3) in 0 and 1."""
+    observed = np.stack([undistort_points(c, hips[v]) for v, c in enumerate(cameras)])
+    medians = []
+    for pair, held in (((0, 1), (2, 3)), ((2, 3), (0, 1))):
+        world = triangulate_dlt(np.stack([cameras[p].extrinsic for p in pair]), observed[list(pair)])
+        for v in held:
+            medians.append(float(np.nanmedian(np.linalg.norm(project_points(cameras[v], world) - hips[v], axis=1))))
+    return medians
+
+
+def _mediapipe(python: Path, videos: list[Path], out: Path) -> dict[str, np.ndarray]:
+    script = Path(__file__).resolve().parent.parent / "scripts" / "mediapipe_keypoints.py"
+    subprocess.run([str(python), str(script), str(out), *map(str, videos)], check=True, capture_output=True)
+    return dict(np.load(out))
+
+
+def main(
+    *, wheel: Path, frames: int = 2100, mediapipe_python: Path | None = None, pose2sim_wheel: Path | None = None
+) -> None:
     k = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
     cameras = [
         Camera("left", k, np.zeros(5), np.eye(3), np.zeros(3), SIZE),

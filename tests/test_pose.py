@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -20,9 +19,9 @@ import pytest
 from onnx import TensorProto, helper
 
 from estimation import InputError
+from estimation.bench_pose import held_out_errors, read_qca
 from estimation.bundle import video_bundle_keypoints
-from estimation.calibration import Camera, camera_to_toml_table
-from estimation.geometry import project_points, triangulate_dlt, undistort_points
+from estimation.calibration import camera_to_toml_table
 from estimation.pose import BlazePose, ModelStore, Roi, TopDownConfig, TopDownOnnx, default_model_dir
 from estimation.tables import JOINT_INDEX, JOINTS
 from sessions.bundles import import_path
@@ -52,35 +51,6 @@ def footage(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def models() -> ModelStore:
     return ModelStore()
-
-
-def read_qca(path: Path) -> list[Camera]:
-    """Qualisys .qca.txt cameras (test fixture format): intrinsics in 1/64 px, pose as camera orientation
-    and centre in mm; camera axes differ from OpenCV's by a half turn about x. The convention was picked
-    by the data: it is the only one of the four that puts the subject in front of every camera."""
-    cameras = []
-    for node in ET.parse(path).getroot().iter("camera"):
-        fov, pose, lens = (node.find(k).attrib for k in ("fov_video", "transform", "intrinsic"))
-        left, top = float(fov["left"]), float(fov["top"])
-        size = (int(float(fov["right"]) - left + 1), int(float(fov["bottom"]) - top + 1))
-        matrix = np.array(
-            [
-                [float(lens["focalLengthU"]) / 64, 0, float(lens["centerPointU"]) / 64 - left],
-                [0, float(lens["focalLengthV"]) / 64, float(lens["centerPointV"]) / 64 - top],
-                [0, 0, 1],
-            ]
-        )
-        distortion = np.array(
-            [
-                float(lens[k])
-                for k in ("radialDistortion1", "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2")
-            ]
-            + [0.0]
-        )
-        rotation = np.diag([1.0, -1.0, -1.0]) @ np.array([[float(pose[f"r{a}{b}"]) for b in "123"] for a in "123"])
-        centre = np.array([float(pose[k]) for k in "xyz"]) / 1000.0
-        cameras.append(Camera(node.attrib["serial"], matrix, distortion, rotation, -rotation @ centre, size))
-    return cameras
 
 
 def _track(models: ModelStore, video: Path, frames: int) -> np.ndarray:
@@ -114,13 +84,7 @@ def test_held_out_views_agree_with_the_triangulated_hip(footage, models) -> None
     for cam in cameras:
         joints = _track(models, footage / f"{cam.name}.mp4", 100)
         hips.append(0.5 * (joints[:, JOINT_INDEX["hip_left"], :2] + joints[:, JOINT_INDEX["hip_right"], :2]))
-    hips = np.asarray(hips)
-    observed = np.stack([undistort_points(c, hips[v]) for v, c in enumerate(cameras)])
-    medians = []
-    for pair, held in (((0, 1), (2, 3)), ((2, 3), (0, 1))):
-        world = triangulate_dlt(np.stack([cameras[p].extrinsic for p in pair]), observed[list(pair)])
-        for v in held:
-            medians.append(float(np.nanmedian(np.linalg.norm(project_points(cameras[v], world) - hips[v], axis=1))))
+    medians = held_out_errors(cameras, np.asarray(hips))
     print(f"held-out-view median hip error, px: {np.round(medians, 1)}")
     # Measured 12-60 px: the hip joint centre is a point inside the body that each view places a few
     # centimetres differently (3 cm = 15 px at 3.3 m and f = 1680 px). A wrong crop, rotation or
