@@ -22,6 +22,8 @@ import numpy as np
 
 from .calibration import Camera
 from .geometry import project_points, triangulate_dlt, undistort_points
+from .pose import BlazePose, ModelStore
+from .tables import JOINT_INDEX
 from .video import video_keypoints
 
 SIZE = (1280, 720)
@@ -111,11 +113,52 @@ def main(
         start = time.perf_counter()
         keypoints = video_keypoints(paths, cameras, names={"left": "left.avi", "right": "right.avi"})
         seconds = time.perf_counter() - start
-    views = 2 * keypoints.times.size
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    found = float(np.mean([np.isfinite(a[:, 0, 0]).mean() for a in keypoints.views.values()]))
+        views = 2 * keypoints.times.size
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        found = float(np.mean([np.isfinite(a[:, 0, 0]).mean() for a in keypoints.views.values()]))
+        print(
+            f"AclPress: {keypoints.times.size} stereo frame pairs at {SIZE[0]}x{SIZE[1]}: {seconds:.1f} s, "
+            f"{views / seconds:.1f} views/s (target 60), peak memory {peak_mb:.0f} MB (target 1536); "
+            f"hip found in {100 * found:.1f} % of views"
+        )
+        if mediapipe_python is not None:
+            theirs = _mediapipe(mediapipe_python, list(paths.values()), folder / "mp.npz")
+            their_seconds = sum(float(v) for key, v in theirs.items() if key.endswith(":seconds"))
+            print(
+                f"mediapipe 0.10.14 (its own runtime, one process, same files): {views / their_seconds:.1f} views/s; "
+                f"AclPress / mediapipe = {their_seconds / seconds:.2f}"
+            )
+        if pose2sim_wheel is not None:
+            _compare_held_out(pose2sim_wheel, folder, mediapipe_python)
+
+
+def _compare_held_out(wheel: Path, folder: Path, mediapipe_python: Path | None) -> None:
+    with zipfile.ZipFile(wheel) as archive:
+        for k in range(1, 5):
+            (folder / f"cam0{k}.mp4").write_bytes(archive.read(f"Pose2Sim/Demo_SinglePerson/videos/cam0{k}.mp4"))
+        (folder / "Calib.qca.txt").write_bytes(archive.read("Pose2Sim/Demo_SinglePerson/calibration/Calib.qca.txt"))
+    cameras = read_qca(folder / "Calib.qca.txt")
+    videos = [folder / f"{c.name}.mp4" for c in cameras]
+    models = ModelStore()
+    ours = []
+    for video in videos:
+        tracker, capture, hips = BlazePose(models), cv2.VideoCapture(str(video)), []
+        while True:
+            ok, frame = capture.read()
+            if not ok:
+                break
+            joints = tracker(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+            hips.append(0.5 * (joints[JOINT_INDEX["hip_left"], :2] + joints[JOINT_INDEX["hip_right"], :2]))
+        capture.release()
+        ours.append(np.asarray(hips))
     print(
-        f"{keypoints.times.size} stereo frame pairs at {SIZE[0]}x{SIZE[1]}: {seconds:.1f} s, "
-        f"{views / seconds:.1f} views/s (target 60), peak memory {peak_mb:.0f} MB (target 1536); "
-        f"hip found in {100 * found:.1f} % of views"
+        "Pose2Sim held-out-view median hip error, px, AclPress:",
+        np.round(held_out_errors(cameras, np.asarray(ours)), 1),
     )
+    if mediapipe_python is not None:
+        theirs = _mediapipe(mediapipe_python, videos, folder / "p2s.npz")
+        hips = np.asarray([theirs[f"{v}:hips"].mean(axis=1) for v in videos])
+        print(
+            "Pose2Sim held-out-view median hip error, px, mediapipe runtime:",
+            np.round(held_out_errors(cameras, hips), 1),
+        )
