@@ -261,3 +261,25 @@ def test_the_configured_top_down_model_replaces_blazepose_for_video(footage, tmp
     # The stand-in model puts every keypoint at the crop centre: the person region's centre.
     assert np.isfinite(hips[:, 0]).mean() > 0.95
     np.testing.assert_allclose(hips[:, :2], ankles[:, :2])
+
+
+def test_a_side_by_side_stereo_video_splits_into_both_views(footage, tmp_path) -> None:
+    bundle = _stereo_bundle(footage, tmp_path / "bundle")
+    left, right = (cv2.VideoCapture(str(bundle / f"{c}.mp4")) for c in ("cam03", "cam04"))
+    writer = cv2.VideoWriter(str(bundle / "stereo.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 60.0, (2 * 1088, 1920))
+    for _ in range(40):
+        writer.write(np.hstack([left.read()[1], right.read()[1]]))
+    writer.release()
+    doc = json.loads((bundle / "trial.json").read_text())
+    doc.pop("views")
+    doc["stereo_video"] = "stereo.avi"
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    split = video_bundle_keypoints(bundle)
+    doc.pop("stereo_video")
+    doc["views"] = {"cam03": "cam03.mp4", "cam04": "cam04.mp4"}
+    (bundle / "trial.json").write_text(json.dumps(doc))
+    separate = video_bundle_keypoints(bundle)
+    for cam in ("cam03", "cam04"):
+        hips = split.views[cam][:, JOINT_INDEX["hip_left"], :2]
+        # The same frames, re-encoded as MJPEG: the hips agree to a few pixels on 1088x1920 views.
+        assert np.nanmedian(np.abs(hips - separate.views[cam][:40, JOINT_INDEX["hip_left"], :2])) < 3.0
