@@ -6,7 +6,7 @@ from rest_framework.authtoken.views import obtain_auth_token
 from rest_framework.routers import DefaultRouter
 
 from patients.api.views import ClinicViewSet, MachineViewSet, PatientViewSet
-from sessions.api.views import SessionViewSet, TrialViewSet
+from sessions.api.views import CohortSummaryView, SessionViewSet, TrialViewSet
 
 router = DefaultRouter()
 router.register("clinics", ClinicViewSet)
@@ -20,6 +20,7 @@ urlpatterns = [
     path("admin/", admin.site.urls),
     path("api-auth/", include("rest_framework.urls")),
     path("api/v1/auth/token/", obtain_auth_token, name="api-token"),
+    path("api/v1/cohort/summary/", CohortSummaryView.as_view(), name="cohort-summary"),
     path("api/v1/", include(router.urls)),
     path("api/schema/", SpectacularAPIView.as_view(), name="schema"),
     path("api/docs/", SpectacularSwaggerView.as_view(url_name="schema"), name="api-docs"),

@@ -1,17 +1,22 @@
 from __future__ import annotations
 
 import django_filters
-from drf_spectacular.utils import extend_schema
+from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework import mixins, status
 from rest_framework.decorators import action
-from rest_framework.exceptions import ValidationError
+from rest_framework.exceptions import NotFound, ValidationError
+from rest_framework.renderers import BrowsableAPIRenderer, JSONRenderer
 from rest_framework.response import Response
+from rest_framework.views import APIView
 
 from estimation import InputError
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
+from patients.models import clinic_ids
+from sessions.api.renderers import CSVRenderer, cohort_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.models import Session, Trial
+from sessions.progress import cohort_summary
 from sessions.tasks import enqueue
 
 
@@ -82,3 +87,22 @@ class TrialViewSet(
                 status=status.HTTP_409_CONFLICT,
             )
         return Response(trial.current_run.result)
+
+
+class CohortSummaryView(APIView):
+    """Table I and the cohort trends over the caller's clinics (``?clinic=`` for one); ``?format=csv``."""
+
+    renderer_classes = [JSONRenderer, BrowsableAPIRenderer, CSVRenderer]
+
+    @extend_schema(parameters=[OpenApiParameter("clinic", int)], responses={200: dict})
+    def get(self, request):
+        ids = clinic_ids(request.user)
+        wanted = request.query_params.get("clinic")
+        if wanted is not None:
+            if not wanted.isdigit() or int(wanted) not in ids:
+                raise NotFound("no such clinic")
+            ids = [int(wanted)]
+        document = cohort_summary(ids)
+        if request.accepted_renderer.format == "csv":
+            return Response(cohort_rows(document))
+        return Response(document)

@@ -1,0 +1,139 @@
+"""Progress and cohort endpoints: the contract's documents from run summaries, scoped, in few queries."""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import io
+
+import pytest
+
+from estimation.trends import linear_trend
+from patients.models import Patient
+from sessions.models import EstimationRun, Session, Trial
+
+
+def _trial(
+    patient,
+    week: int,
+    leg: str,
+    load: float,
+    reps: tuple[int, int],
+    peak: tuple[float, float],
+    *,
+    done: bool = True,
+    errors: tuple[float, float, float] = (0.05, 0.1, 0.0),
+) -> Trial:
+    session, _ = Session.objects.get_or_create(
+        patient=patient, week=week, defaults={"date": datetime.date(2026, 1, 5) + datetime.timedelta(weeks=week)}
+    )
+    trial = Trial.objects.create(session=session, leg=leg, load_fraction_bw=load, status=Trial.QUEUED)
+    if done:
+        run = EstimationRun.objects.create(
+            trial=trial,
+            pipeline_version="t",
+            status="done",
+            reps_estimated=reps[0],
+            reps_measured=reps[1],
+            peak_force_estimated_n=peak[0],
+            peak_force_measured_n=peak[1],
+            displacement_nrmse=errors[0],
+            force_nrmse=errors[1],
+            reps_error=errors[2],
+        )
+        Trial.objects.filter(pk=trial.pk).update(
+            status=Trial.DONE, current_run=run, processed_at=datetime.datetime(2026, 2, 1, tzinfo=datetime.UTC)
+        )
+    return trial
+
+
+@pytest.fixture()
+def history(clinic_world):
+    patient = clinic_world["patient_a"]  # ACLR, involved leg left
+    for week, (est, meas) in enumerate([(10, 10), (12, 12), (12, 13)], start=1):
+        _trial(patient, week, "left", 0.5, (est, meas), (900.0 + 50 * week, 910.0 + 50 * week))
+        _trial(patient, week, "right", 0.5, (14, 14), (1100.0, 1110.0))
+        _trial(patient, week, "left", 0.3, (15, 15), (700.0, 705.0))
+    _trial(patient, 4, "left", 0.5, (0, 0), (0.0, 0.0), done=False)  # queued: week 4 is absent
+    return patient
+
+
+def test_progress_follows_the_contract(clinic_world, history) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    doc = owner.get(f"/api/v1/patients/{history.pk}/progress/").json()
+    assert doc["involved_leg"] == "left" and doc["load_fraction_bw"] == 0.5
+    assert [w["week"] for w in doc["weeks"]] == [1, 2, 3]
+    week1 = doc["weeks"][0]
+    assert week1["reps"] == {"estimated": 10, "measured": 10}
+    assert week1["reps_normalized"]["estimated"] == pytest.approx(10 / 12, rel=1e-12)
+    assert week1["reps_normalized"]["measured"] == pytest.approx(10 / 13, rel=1e-12)  # each by its own maximum
+    assert week1["peak_force_normalized"]["estimated"] == pytest.approx(950 / 1050, rel=1e-12)
+    assert week1["symmetry_pct"]["estimated"] == pytest.approx(100 * 10 / 14, rel=1e-12)  # eq. 4
+    expected = linear_trend([1, 2, 3], [10 / 12, 1.0, 1.0])
+    trend = doc["trend"]["reps_normalized"]["estimated"]
+    assert trend["slope_per_week"] == pytest.approx(expected.slope_per_week, rel=1e-12)
+    assert trend["r2"] == pytest.approx(expected.r2, rel=1e-12)
+
+
+def test_progress_selects_load_and_leg_and_exports_csv(clinic_world, history) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    light = owner.get(f"/api/v1/patients/{history.pk}/progress/?load=0.3").json()
+    assert [w["reps"]["estimated"] for w in light["weeks"]] == [15, 15, 15]
+    assert light["weeks"][0]["symmetry_pct"]["estimated"] is None  # no right leg at 0.3
+    right = owner.get(f"/api/v1/patients/{history.pk}/progress/?leg=right").json()
+    assert right["leg"] == "right" and right["weeks"][0]["symmetry_pct"]["estimated"] == pytest.approx(100 * 10 / 14)
+    response = owner.get(f"/api/v1/patients/{history.pk}/progress/?format=csv")
+    assert response["Content-Type"].startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(response.content.decode())))
+    assert [r["week"] for r in rows] == ["1", "2", "3"] and rows[0]["reps_estimated"] == "10"
+    assert owner.get(f"/api/v1/patients/{history.pk}/progress/?load=heavy").status_code == 400
+
+
+def test_progress_and_summary_are_scoped(clinic_world, history) -> None:
+    outsider = clinic_world["client"](clinic_world["outsider"])
+    assert outsider.get(f"/api/v1/patients/{history.pk}/progress/").status_code == 404
+    assert outsider.get(f"/api/v1/cohort/summary/?clinic={clinic_world['clinic_a'].pk}").status_code == 404
+    assert outsider.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 0
+    assert clinic_world["client"]().get("/api/v1/cohort/summary/").status_code == 401
+
+
+def test_the_cohort_summary_is_table_one_of_the_clinic(clinic_world, history) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    doc = owner.get("/api/v1/cohort/summary/").json()
+    table = doc["table1"]
+    assert table["tests"] == 9
+    assert table["displacement_accuracy_pct"] == pytest.approx(95.0)
+    assert table["force_accuracy_pct"] == pytest.approx(90.0)
+    # Symmetry sessions at 0.5: week 3 is 12/14 estimated vs 13/14 measured, the others agree.
+    assert table["symmetry_accuracy_pct"] == pytest.approx(100 * (1 - (1 / 13) / 3))
+    assert doc["trends"]["reps_normalized"]["estimated"]["weeks"] == [1, 2, 3]
+    rows = list(csv.DictReader(io.StringIO(owner.get("/api/v1/cohort/summary/?format=csv").content.decode())))
+    assert rows[0] == {"section": "table1", "metric": "tests", "week": "", "value": "9"}
+
+
+@pytest.mark.parametrize("weeks", [3, 12])
+def test_progress_takes_the_same_few_queries_for_any_number_of_weeks(
+    clinic_world, django_assert_num_queries, weeks: int
+) -> None:
+    patient = clinic_world["patient_a"]
+    for week in range(1, weeks + 1):
+        _trial(patient, week, "left", 0.5, (10, 10), (900.0, 900.0))
+        _trial(patient, week, "right", 0.5, (12, 12), (950.0, 950.0))
+    owner = clinic_world["client"](clinic_world["owner"])
+    with django_assert_num_queries(3):  # the caller's clinics, the patient, the trials' summaries
+        assert len(owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]) == weeks
+
+
+@pytest.mark.parametrize("patients", [1, 6])
+def test_the_summary_takes_the_same_few_queries_for_any_clinic_size(
+    clinic_world, django_assert_num_queries, patients: int
+) -> None:
+    for k in range(patients):
+        patient = Patient.objects.create(
+            clinic=clinic_world["clinic_a"], code=f"Q{k}", group="aclr", involved_leg="left"
+        )
+        for week in (1, 2):
+            _trial(patient, week, "left", 0.5, (10, 11), (900.0, 910.0))
+    owner = clinic_world["client"](clinic_world["owner"])
+    with django_assert_num_queries(3):  # the caller's clinics, the trials' summaries, the involved legs
+        assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
