@@ -5,7 +5,7 @@ from drf_spectacular.views import SpectacularAPIView, SpectacularSwaggerView
 from rest_framework.authtoken.views import obtain_auth_token
 from rest_framework.routers import DefaultRouter
 
-from patients.api.views import ClinicViewSet, MachineViewSet, PatientViewSet
+from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, PatientViewSet
 from sessions.api.views import CohortSummaryView, SessionViewSet, TrialViewSet
 
 router = DefaultRouter()
@@ -14,6 +14,7 @@ router.register("machines", MachineViewSet)
 router.register("patients", PatientViewSet)
 router.register("sessions", SessionViewSet)
 router.register("trials", TrialViewSet)
+router.register("audit", AuditEventViewSet, basename="audit")
 
 urlpatterns = [
     path("", RedirectView.as_view(url="/api/v1/", permanent=False)),

@@ -144,3 +144,33 @@ class Patient(models.Model):
     def clean(self) -> None:
         if self.group == "aclr" and self.involved_leg is None:
             raise ValidationError({"involved_leg": "an ACLR patient needs the involved leg"})
+
+
+class AuditEvent(models.Model):
+    """Who viewed or changed which patient's data, when: readable by the clinic's admins."""
+
+    VIEW, CHANGE, DELETE, UPLOAD, EXPORT = "view", "change", "delete", "upload", "export"
+    ACTIONS = [(a, a) for a in (VIEW, CHANGE, DELETE, UPLOAD, EXPORT)]
+
+    at = models.DateTimeField(auto_now_add=True, db_index=True)
+    user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.SET_NULL, null=True, related_name="+")
+    clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="audit_events")
+    patient = models.ForeignKey(Patient, on_delete=models.SET_NULL, null=True, blank=True, related_name="+")
+    #: The patient's code at the time (kept when the patient is deleted).
+    patient_code = models.CharField(max_length=40, blank=True)
+    action = models.CharField(max_length=10, choices=ACTIONS)
+    what = models.CharField(max_length=200, help_text="the page or endpoint, e.g. 'progress' or 'trial 12'")
+
+    class Meta:
+        ordering = ["-at"]
+
+    @classmethod
+    def record(cls, user, patient: Patient, action: str, what: str) -> None:
+        cls.objects.create(
+            user=user if user and user.is_authenticated else None,
+            clinic_id=patient.clinic_id,
+            patient=patient,
+            patient_code=patient.code,
+            action=action,
+            what=what[:200],
+        )

@@ -120,7 +120,7 @@ def test_progress_takes_the_same_few_queries_for_any_number_of_weeks(
         _trial(patient, week, "left", 0.5, (10, 10), (900.0, 900.0))
         _trial(patient, week, "right", 0.5, (12, 12), (950.0, 950.0))
     owner = clinic_world["client"](clinic_world["owner"])
-    with django_assert_num_queries(3):  # the caller's clinics, the patient, the trials' summaries
+    with django_assert_num_queries(4):  # the caller's clinics, the patient, the trials' summaries, the audit row
         assert len(owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]) == weeks
 
 
@@ -137,3 +137,18 @@ def test_the_summary_takes_the_same_few_queries_for_any_clinic_size(
     owner = clinic_world["client"](clinic_world["owner"])
     with django_assert_num_queries(3):  # the caller's clinics, the trials' summaries, the involved legs
         assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
+
+
+def test_the_audit_log_records_who_saw_what_and_only_admins_read_it(clinic_world, history) -> None:
+    colleague = clinic_world["client"](clinic_world["colleague"])
+    colleague.get(f"/api/v1/patients/{history.pk}/")
+    colleague.get(f"/api/v1/patients/{history.pk}/progress/?format=csv")
+    colleague.patch(f"/api/v1/patients/{history.pk}/", {"mass_kg": 80.0})
+    events = clinic_world["client"](clinic_world["owner"]).get("/api/v1/audit/").json()["results"]
+    assert [(e["user"], e["action"], e["patient_code"]) for e in events][:3] == [
+        ("colleague", "change", "P01"),
+        ("colleague", "export", "P01"),
+        ("colleague", "view", "P01"),
+    ]
+    assert colleague.get("/api/v1/audit/").json()["count"] == 0  # a therapist, not a clinic admin
+    assert clinic_world["client"](clinic_world["outsider"]).get("/api/v1/audit/").json()["count"] == 0

@@ -10,8 +10,8 @@ from rest_framework.response import Response
 from rest_framework.views import APIView
 
 from estimation import InputError
-from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
-from patients.models import clinic_ids
+from patients.api.base import AuditedMixin, ClinicScopedModelViewSet, ClinicScopedViewSet
+from patients.models import AuditEvent, clinic_ids
 from sessions.api.renderers import CSVRenderer, cohort_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
@@ -25,6 +25,7 @@ class SessionViewSet(ClinicScopedModelViewSet):
     serializer_class = SessionSerializer
     clinic_field = "patient__clinic"
     filterset_fields = ["patient", "week"]
+    patient_path = "patient"
 
 
 class TrialFilter(django_filters.FilterSet):
@@ -42,6 +43,7 @@ def input_error_response(exc: InputError) -> ValidationError:
 
 
 class TrialViewSet(
+    AuditedMixin,
     mixins.ListModelMixin,
     mixins.RetrieveModelMixin,
     mixins.DestroyModelMixin,
@@ -51,6 +53,7 @@ class TrialViewSet(
     serializer_class = TrialSerializer
     clinic_field = "session__patient__clinic"
     filterset_class = TrialFilter
+    patient_path = "session.patient"
     http_method_names = ["get", "post", "delete", "head", "options"]
 
     @extend_schema(request=TrialUploadSerializer, responses={201: TrialSerializer})
@@ -65,6 +68,7 @@ class TrialViewSet(
             raise input_error_response(exc) from exc
         enqueue(trial)
         trial.refresh_from_db()
+        self.audit(trial, AuditEvent.UPLOAD)
         return Response(TrialSerializer(trial, context={"request": request}).data, status=status.HTTP_201_CREATED)
 
     @extend_schema(request=None, responses={202: TrialSerializer})
@@ -86,6 +90,7 @@ class TrialViewSet(
                 {"detail": f"no results while the trial is {trial.status}", "status": trial.status},
                 status=status.HTTP_409_CONFLICT,
             )
+        self.audit(trial, AuditEvent.VIEW, f"results of trial {trial.pk}")
         return Response(trial.current_run.result)
 
 
