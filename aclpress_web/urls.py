@@ -1,11 +1,12 @@
 from django.contrib import admin
 from django.urls import include, path
-from django.views.generic import RedirectView
 from drf_spectacular.views import SpectacularAPIView, SpectacularSwaggerView
 from rest_framework.authtoken.views import obtain_auth_token
 from rest_framework.routers import DefaultRouter
 
+from patients import views as patient_views
 from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, PatientViewSet
+from sessions import views as session_views
 from sessions.api.views import CohortSummaryView, SessionViewSet, TrialViewSet
 
 router = DefaultRouter()
@@ -17,7 +18,14 @@ router.register("trials", TrialViewSet)
 router.register("audit", AuditEventViewSet, basename="audit")
 
 urlpatterns = [
-    path("", RedirectView.as_view(url="/api/v1/", permanent=False)),
+    path("", patient_views.patient_list, name="page-patients"),
+    path("patients/<int:pk>/", patient_views.patient_detail, name="page-patient"),
+    path("trials/<int:pk>/", session_views.trial_detail, name="page-trial"),
+    path("trials/<int:pk>/rerun/", session_views.trial_rerun, name="page-trial-rerun"),
+    path("trials/<int:pk>/overlays/<int:file_id>/", session_views.trial_overlay, name="page-trial-overlay"),
+    path("cohort/", session_views.cohort, name="page-cohort"),
+    path("upload/", session_views.upload, name="page-upload"),
+    path("accounts/", include("django.contrib.auth.urls")),
     path("admin/", admin.site.urls),
     path("api-auth/", include("rest_framework.urls")),
     path("api/v1/auth/token/", obtain_auth_token, name="api-token"),

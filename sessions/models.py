@@ -97,6 +97,7 @@ def trial_file_path(instance: TrialFile, filename: str) -> str:
 
 
 class TrialFile(models.Model):
+    OVERLAY = "overlay"
     KINDS = [
         (k, k)
         for k in (

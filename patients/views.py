@@ -1,0 +1,71 @@
+"""Pages: the patient list and the patient's progress."""
+
+from __future__ import annotations
+
+from django.contrib.auth.decorators import login_required
+from django.db.models import Count, Max, Q
+from django.shortcuts import get_object_or_404, render
+
+from sessions.charts import progress_figure, symmetry_figure, to_json
+from sessions.models import Trial
+from sessions.progress import patient_progress
+
+from .models import AuditEvent, Patient, clinic_ids
+
+
+@login_required
+def patient_list(request):
+    patients = Patient.objects.filter(clinic__in=clinic_ids(request.user)).annotate(
+        last_session=Max("sessions__date"),
+        pending=Count("sessions__trials", filter=Q(sessions__trials__status__in=[Trial.QUEUED, Trial.RUNNING])),
+        failed=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.FAILED)),
+        done=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.DONE)),
+    )
+    query, group = request.GET.get("q", "").strip(), request.GET.get("group", "")
+    if query:
+        patients = patients.filter(code__icontains=query)
+    if group in ("aclr", "control"):
+        patients = patients.filter(group=group)
+    return render(request, "patients/list.html", {"patients": patients, "q": query, "group": group})
+
+
+@login_required
+def patient_detail(request, pk: int):
+    patient = get_object_or_404(Patient.objects.select_related("clinic"), pk=pk, clinic__in=clinic_ids(request.user))
+    try:
+        load = float(request.GET.get("load", 0.5))
+    except ValueError:
+        load = 0.5
+    leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
+    progress = patient_progress(patient, load=load, leg=leg)
+    AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
+    sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")
+    first = progress["weeks"][0] if progress["weeks"] else None
+    rows = []
+    for week in progress["weeks"]:
+        session = next((s for s in sessions if s.week == week["week"]), None)
+        since = (session.date - patient.surgery_date).days // 7 if session and patient.surgery_date else None
+        change = None
+        if first and week["peak_force_n"]["estimated"] is not None and first["peak_force_n"]["estimated"]:
+            change = 100.0 * (week["peak_force_n"]["estimated"] / first["peak_force_n"]["estimated"] - 1.0)
+        rows.append({**week, "weeks_since_surgery": since, "peak_change_pct": change})
+    threshold = patient.clinic.symmetry_threshold_pct
+    context = {
+        "patient": patient,
+        "progress": progress,
+        "rows": rows,
+        "sessions": sessions,
+        "load": load,
+        "leg": progress["leg"],
+        "threshold": threshold,
+        "charts": {
+            "chart-reps": to_json(
+                progress_figure(progress["weeks"], progress["trend"], "reps_normalized", "Repetitions, normalised")
+            ),
+            "chart-force": to_json(
+                progress_figure(progress["weeks"], progress["trend"], "peak_force_normalized", "Peak force, normalised")
+            ),
+            "chart-symmetry": to_json(symmetry_figure(progress["weeks"], threshold)),
+        },
+    }
+    return render(request, "patients/detail.html", context)

@@ -1,0 +1,109 @@
+"""Pages: a trial's detail with live status, the cohort dashboard and the upload page."""
+
+from __future__ import annotations
+
+from django import forms
+from django.contrib.auth.decorators import login_required
+from django.http import FileResponse, Http404
+from django.shortcuts import get_object_or_404, redirect, render
+from django.views.decorators.http import require_POST
+
+from estimation import InputError
+from patients.models import AuditEvent, Patient, clinic_ids
+
+from .bundles import accept_upload
+from .charts import cohort_figure, series_figure, to_json
+from .models import Session, Trial, TrialFile
+from .progress import cohort_summary
+from .tasks import enqueue
+
+
+def _trial(request, pk: int) -> Trial:
+    return get_object_or_404(
+        Trial.objects.select_related("session__patient__clinic", "current_run"),
+        pk=pk,
+        session__patient__clinic__in=clinic_ids(request.user),
+    )
+
+
+@login_required
+def trial_detail(request, pk: int):
+    trial = _trial(request, pk)
+    AuditEvent.record(request.user, trial.session.patient, AuditEvent.VIEW, f"trial page {trial.pk}")
+    result = trial.current_run.result if trial.current_run else None
+    charts = {}
+    if result:
+        charts["chart-displacement"] = to_json(
+            series_figure(result["displacement"], "estimated_m", "measured_m", "Sled displacement", "m")
+        )
+        if result["force"]["estimated_n"]:
+            charts["chart-force"] = to_json(
+                series_figure(result["force"], "estimated_n", "measured_n", "Foot-plate force", "N")
+            )
+    context = {
+        "trial": trial,
+        "result": result,
+        "charts": charts,
+        "overlays": trial.files.filter(kind=TrialFile.OVERLAY).order_by("name"),
+    }
+    return render(request, "sessions/trial.html", context)
+
+
+@login_required
+def trial_overlay(request, pk: int, file_id: int):
+    trial = _trial(request, pk)
+    record = trial.files.filter(pk=file_id, kind=TrialFile.OVERLAY).first()
+    if record is None:
+        raise Http404("no such overlay frame")
+    return FileResponse(record.file.open("rb"), content_type="image/png")
+
+
+@login_required
+@require_POST
+def trial_rerun(request, pk: int):
+    trial = _trial(request, pk)
+    if trial.status != Trial.RUNNING:
+        enqueue(trial, reprocess=True)
+    return redirect("page-trial", pk=trial.pk)
+
+
+@login_required
+def cohort(request):
+    summary = cohort_summary(clinic_ids(request.user))
+    charts = {
+        "chart-reps": to_json(cohort_figure(summary["trends"], "reps_normalized", "Repetitions, normalised (mean)")),
+        "chart-force": to_json(
+            cohort_figure(summary["trends"], "peak_force_normalized", "Peak force, normalised (mean)")
+        ),
+    }
+    return render(request, "sessions/cohort.html", {"summary": summary, "charts": charts})
+
+
+class UploadForm(forms.Form):
+    patient = forms.ModelChoiceField(queryset=Patient.objects.none())
+    week = forms.IntegerField(min_value=1, help_text="1-based week of the programme")
+    date = forms.DateField(widget=forms.DateInput(attrs={"type": "date"}))
+    bundle = forms.FileField(help_text="a zip of the trial bundle (trial.json and the files it names)")
+
+    def __init__(self, *args, user=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.fields["patient"].queryset = Patient.objects.filter(clinic__in=clinic_ids(user))
+
+
+@login_required
+def upload(request):
+    form = UploadForm(request.POST or None, request.FILES or None, user=request.user)
+    if request.method == "POST" and form.is_valid():
+        patient = form.cleaned_data["patient"]
+        session, _ = Session.objects.get_or_create(
+            patient=patient, week=form.cleaned_data["week"], defaults={"date": form.cleaned_data["date"]}
+        )
+        try:
+            trial = accept_upload(session, machine=patient.clinic.machines.first(), bundle=form.cleaned_data["bundle"])
+        except InputError as exc:
+            form.add_error("bundle", str(exc))
+        else:
+            AuditEvent.record(request.user, patient, AuditEvent.UPLOAD, f"trial {trial.pk}")
+            enqueue(trial)
+            return redirect("page-trial", pk=trial.pk)
+    return render(request, "sessions/upload.html", {"form": form})

@@ -1,0 +1,79 @@
+"""In a real browser (Debian's Chromium driven by Playwright): log in, upload, see the status and the charts.
+
+Screenshots are kept under ``test-artifacts/``. `.ci/run` installs Chromium with apt when it is missing;
+no browser is downloaded by Playwright itself.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import sync_playwright
+
+from aclpress_web.celery import app as celery_app
+from tests.conftest import zip_folder
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
+pytestmark = pytest.mark.django_db(transaction=True)
+
+
+@pytest.fixture()
+def browser_page(live_server):
+    if not CHROMIUM.exists():
+        pytest.fail("Chromium is missing: apt-get install chromium (.ci/run does it)")
+    os.environ["DJANGO_ALLOW_ASYNC_UNSAFE"] = "true"  # Playwright's sync API runs an event loop in this thread
+    celery_app.conf.task_always_eager = True  # the live server processes the upload in the request
+    ARTIFACTS.mkdir(exist_ok=True)
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(
+            executable_path=str(CHROMIUM),
+            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                  "--no-first-run", "--disable-sync"],
+        )
+        page = browser.new_page(viewport={"width": 1200, "height": 1000})
+        yield page
+        browser.close()
+    celery_app.conf.task_always_eager = False
+
+
+def _log_in(page, live_server, username: str, password: str) -> None:
+    page.goto(f"{live_server.url}/accounts/login/")
+    page.fill("#id_username", username)
+    page.fill("#id_password", password)
+    page.click("button[type=submit]")
+    page.wait_for_url(f"{live_server.url}/")
+
+
+def test_a_therapist_uploads_a_trial_and_sees_its_charts(browser_page, live_server, clinic_world, trial_bundle,
+                                                        tmp_path) -> None:
+    page = browser_page
+    _log_in(page, live_server, "owner", "owner-pass-1")
+    page.click("text=Upload")
+    page.select_option("#id_patient", label="P01")
+    page.fill("#id_week", "1")
+    page.fill("#id_date", "2026-01-05")
+    page.set_input_files("#id_bundle", str(zip_folder(trial_bundle, tmp_path / "trial.zip")))
+    page.click("button[type=submit]")
+    page.wait_for_selector("#status.done")
+    for chart in ("chart-displacement", "chart-force"):
+        page.wait_for_selector(f"#{chart} .main-svg")
+        assert page.locator(f"#{chart} .scatterlayer .trace").count() == 2  # estimated and measured
+    page.screenshot(path=str(ARTIFACTS / "trial.png"), full_page=True)
+    page.click(f"text={clinic_world['patient_a'].code}")
+    page.wait_for_selector("#chart-reps .main-svg")
+    assert page.locator("#chart-symmetry .main-svg").count() >= 1  # plotly draws several layers
+    page.screenshot(path=str(ARTIFACTS / "patient.png"), full_page=True)
+    page.click("text=Cohort")
+    page.wait_for_selector("#chart-reps .main-svg")
+    page.screenshot(path=str(ARTIFACTS / "cohort.png"), full_page=True)
+
+
+def test_another_clinics_patient_is_unreachable_in_the_browser(browser_page, live_server, clinic_world) -> None:
+    page = browser_page
+    _log_in(page, live_server, "outsider", "outsider-pass-1")
+    assert page.locator("text=P01").count() == 0
+    response = page.goto(f"{live_server.url}/patients/{clinic_world['patient_a'].pk}/")
+    assert response.status == 404

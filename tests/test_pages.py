@@ -1,0 +1,73 @@
+"""Pages: login required, clinic scoping (404), charts and tables rendered, upload errors by the field."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+from django.test import Client
+
+from sessions.bundles import import_path
+from sessions.models import Trial
+from sessions.tasks import process_trial
+from tests.conftest import zip_folder
+
+
+def _client(user) -> Client:
+    client = Client()
+    client.force_login(user)
+    return client
+
+
+@pytest.fixture()
+def done_trial(clinic_world, trial_bundle) -> Trial:
+    trial = import_path(clinic_world["session_a"], trial_bundle, machine=clinic_world["machine_a"])
+    trial.queue()
+    process_trial(trial.pk)
+    trial.refresh_from_db()
+    return trial
+
+
+def test_every_page_needs_a_login(clinic_world, done_trial) -> None:
+    for path in ("/", f"/patients/{clinic_world['patient_a'].pk}/", f"/trials/{done_trial.pk}/", "/cohort/", "/upload/"):
+        response = Client().get(path)
+        assert response.status_code == 302 and response["Location"].startswith("/accounts/login/"), path
+
+
+def test_another_clinics_pages_answer_404(clinic_world, done_trial) -> None:
+    outsider = _client(clinic_world["outsider"])
+    for path in (f"/patients/{clinic_world['patient_a'].pk}/", f"/trials/{done_trial.pk}/"):
+        assert outsider.get(path).status_code == 404, path
+    assert outsider.post(f"/trials/{done_trial.pk}/rerun/").status_code == 404
+    assert b"P01" not in outsider.get("/").content
+
+
+def test_the_patient_page_shows_the_charts_and_the_formula(clinic_world, done_trial) -> None:
+    page = _client(clinic_world["colleague"]).get(f"/patients/{clinic_world['patient_a'].pk}/").content.decode()
+    for chart in ("chart-reps", "chart-force", "chart-symmetry"):
+        assert f'data-chart="{chart}"' in page
+    assert "100 x min(reps right, reps left) / max(reps right, reps left)" in page
+    assert "/static/plotly/plotly.min.js" in page  # served by the project, no CDN
+
+
+def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) -> None:
+    page = _client(clinic_world["owner"]).get(f"/trials/{done_trial.pk}/").content.decode()
+    assert 'data-chart="chart-displacement"' in page and 'data-chart="chart-force"' in page
+    assert "Peak velocity m/s" in page and "Re-run the estimation" in page
+
+
+def test_the_cohort_dashboard_shows_table_one(clinic_world, done_trial) -> None:
+    page = _client(clinic_world["owner"]).get("/cohort/").content.decode()
+    assert "Number of tests</th><td>1</td>" in page
+
+
+def test_an_upload_error_is_shown_next_to_the_field(clinic_world, trial_bundle, tmp_path) -> None:
+    bad = tmp_path / "bad"
+    shutil.copytree(trial_bundle, bad)
+    (bad / "force_plate.csv").write_text("time_s,force_n\n0,1\n1,oops\n")
+    with open(zip_folder(bad, tmp_path / "bad.zip"), "rb") as handle:
+        response = _client(clinic_world["owner"]).post("/upload/", {
+            "patient": clinic_world["patient_a"].pk, "week": 2, "date": "2026-01-12", "bundle": handle})
+    assert response.status_code == 200
+    assert "force_plate.csv row 2: force_n: &#x27;oops&#x27; is not a number" in response.content.decode()
+    assert Trial.objects.count() == 0
