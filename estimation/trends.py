@@ -7,6 +7,7 @@ maximum over the study, averages over patients per week and fits a straight line
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -58,15 +59,19 @@ def normalise_by_patient_max(records: list[tuple[str, int, float]]) -> list[tupl
 
 
 def weekly_means(records: list[tuple[str, int, float]]) -> tuple[list[int], list[float]]:
-    """Mean over patients per week (a patient's several values in one week are averaged first)."""
+    """Mean over patients per week (a patient's several values in one week are averaged first).
+
+    Plain ``math.fsum`` on the small groups: ``np.mean`` per group cost 10 us of overhead each,
+    most of the cohort summary's time for a clinic of 1,000 patients.
+    """
     per_patient: dict[tuple[int, str], list[float]] = defaultdict(list)
     for patient, week, value in records:
         per_patient[(week, patient)].append(value)
     per_week: dict[int, list[float]] = defaultdict(list)
     for (week, _), values in per_patient.items():
-        per_week[week].append(float(np.mean(values)))
+        per_week[week].append(math.fsum(values) / len(values))
     weeks = sorted(per_week)
-    return weeks, [float(np.mean(per_week[w])) for w in weeks]
+    return weeks, [math.fsum(per_week[w]) / len(per_week[w]) for w in weeks]
 
 
 def trend_document(records: list[tuple[str, int, float]]) -> dict[str, object] | None:

@@ -3,7 +3,8 @@
 Only the summary columns of each trial's current run are read (never the result documents),
 in a constant number of queries, so the pages and endpoints stay fast for a clinic of
 1,000 patients. The arithmetic is the estimation core's: eq. 4 for symmetry, per-patient
-maximum normalisation and least-squares trendlines (``estimation.trends``).
+maximum normalisation and least-squares trendlines (``estimation.trends``); the
+accuracy means are SQL averages of the same per-trial ``100 (1 - error)``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from collections import defaultdict
 from typing import Any
 
 import numpy as np
+from django.core.cache import cache
+from django.db.models import Avg, Count, F, Max
 
 from estimation.repetitions import percent_symmetry
 from estimation.trends import linear_trend, trend_document
@@ -102,50 +105,96 @@ def patient_progress(patient: Patient, *, load: float = 0.5, leg: str | None = N
     }
 
 
-def _mean_accuracy(errors: list[float | None]) -> float | None:
-    values = [e for e in errors if e is not None]
-    return float(np.mean([100.0 * (1.0 - e) for e in values])) if values else None
+def _accuracy(column: str):
+    """Mean of 100 (1 - error) over the trials that have the error (SQL ignores the nulls, as the core does)."""
+    return Avg(100.0 * (1.0 - F(f"current_run__{column}")))
+
+
+def cached_cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
+    """:func:`cohort_summary`, recomputed only when a trial of these clinics changed.
+
+    The key is the clinics, their trials' count and latest ``modified``: one indexed query.
+    Computing the summary of 48,000 trials takes about 0.65 s on PostgreSQL; a page or an
+    API client asking again gets it from the cache (Django's cache: per process by default,
+    shared when a cache server is configured).
+    """
+    state = Trial.objects.filter(session__patient__clinic__in=clinic_ids).aggregate(n=Count("pk"), last=Max("modified"))
+    last = state["last"].isoformat() if state["last"] else "none"
+    key = "cohort-summary:" + ",".join(map(str, sorted(clinic_ids))) + f":{state['n']}:{last}"
+    summary = cache.get(key)
+    if summary is None:
+        summary = cohort_summary(clinic_ids)
+        cache.set(key, summary, timeout=24 * 3600)
+    return summary
 
 
 def cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
-    """Table I and the cohort trends over the given clinics (the cohort document of the contract)."""
-    rows = list(_done_trials(session__patient__clinic__in=clinic_ids))
-    scored = [r for r in rows if r["current_run__reps_measured"] is not None]
-    sessions: dict[tuple[int, int, float], dict[str, dict]] = defaultdict(dict)
-    for r in scored:
-        sessions[(r["session__patient_id"], r["session__week"], r["load_fraction_bw"])][r["leg"]] = r
+    """Table I and the cohort trends over the given clinics (the cohort document of the contract).
+
+    Three queries whatever the clinic's size: the accuracies are SQL averages; symmetry pairs
+    the legs of each session and load from a narrow tuple query; the trends read only the
+    involved leg at 50 % body weight.
+    """
+    done = Trial.objects.filter(status=Trial.DONE, current_run__isnull=False, session__patient__clinic__in=clinic_ids)
+    scored = done.filter(current_run__reps_measured__isnull=False)
+    table = scored.aggregate(
+        tests=Count("pk"),
+        displacement_accuracy_pct=_accuracy("displacement_nrmse"),
+        force_accuracy_pct=_accuracy("force_nrmse"),
+        reps_accuracy_pct=_accuracy("reps_error"),
+    )
+    sessions: dict[tuple, dict[str, tuple[int | None, int | None]]] = defaultdict(dict)
+    for patient, week, load, leg, est, meas in scored.values_list(
+        "session__patient_id",
+        "session__week",
+        "load_fraction_bw",
+        "leg",
+        "current_run__reps_estimated",
+        "current_run__reps_measured",
+    ):
+        sessions[(patient, week, load)][leg] = (est, meas)
     symmetry_errors = []
     for legs in sessions.values():
         if "left" in legs and "right" in legs:
-            est = percent_symmetry(
-                legs["right"]["current_run__reps_estimated"], legs["left"]["current_run__reps_estimated"]
-            )
-            meas = percent_symmetry(
-                legs["right"]["current_run__reps_measured"], legs["left"]["current_run__reps_measured"]
-            )
+            est = percent_symmetry(legs["right"][0], legs["left"][0])
+            meas = percent_symmetry(legs["right"][1], legs["left"][1])
             if est is not None and meas:
                 symmetry_errors.append(abs(est - meas) / meas)
-    involved = dict(Patient.objects.filter(clinic__in=clinic_ids, group="aclr").values_list("pk", "involved_leg"))
+    table["symmetry_accuracy_pct"] = (
+        float(np.mean([100.0 * (1.0 - e) for e in symmetry_errors])) if symmetry_errors else None
+    )
     records: dict[str, dict[str, list]] = {
         k: {s: [] for s in SIDES} for k in ("reps_normalized", "peak_force_normalized")
     }
-    for r in rows:
-        if involved.get(r["session__patient_id"]) != r["leg"] or not _same_load(r["load_fraction_bw"], 0.5):
-            continue
-        for key, block in (("reps_normalized", "reps"), ("peak_force_normalized", "peak_force_n")):
-            for k, side in enumerate(SIDES):
-                value = r[_FIELDS[block][k]]
-                if value is not None:
-                    records[key][side].append((r["session__patient_id"], r["session__week"], float(value)))
+    involved = done.filter(
+        session__patient__group="aclr",
+        leg=F("session__patient__involved_leg"),
+        load_fraction_bw__gt=0.5 - 1e-6,
+        load_fraction_bw__lt=0.5 + 1e-6,
+    )
+    for patient, week, *values in involved.values_list(
+        "session__patient_id",
+        "session__week",
+        "current_run__reps_estimated",
+        "current_run__reps_measured",
+        "current_run__peak_force_estimated_n",
+        "current_run__peak_force_measured_n",
+    ):
+        for (key, side), value in zip(
+            (
+                ("reps_normalized", "estimated"),
+                ("reps_normalized", "measured"),
+                ("peak_force_normalized", "estimated"),
+                ("peak_force_normalized", "measured"),
+            ),
+            values,
+            strict=True,
+        ):
+            if value is not None:
+                records[key][side].append((patient, week, float(value)))
     return {
         "format": "aclpress-cohort-result/1",
-        "table1": {
-            "tests": len(scored),
-            "displacement_accuracy_pct": _mean_accuracy([r["current_run__displacement_nrmse"] for r in scored]),
-            "force_accuracy_pct": _mean_accuracy([r["current_run__force_nrmse"] for r in scored]),
-            "reps_accuracy_pct": _mean_accuracy([r["current_run__reps_error"] for r in scored]),
-            "symmetry_accuracy_pct": _mean_accuracy(symmetry_errors),
-        },
+        "table1": table,
         "trends": {
             key: {side: trend_document(rows_) for side, rows_ in sides.items()} for key, sides in records.items()
         },

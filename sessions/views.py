@@ -14,7 +14,7 @@ from patients.models import AuditEvent, Patient, clinic_ids
 from .bundles import accept_upload
 from .charts import cohort_figure, series_figure, to_json
 from .models import Session, Trial, TrialFile
-from .progress import cohort_summary
+from .progress import cached_cohort_summary
 from .tasks import enqueue
 
 
@@ -69,7 +69,7 @@ def trial_rerun(request, pk: int):
 
 @login_required
 def cohort(request):
-    summary = cohort_summary(clinic_ids(request.user))
+    summary = cached_cohort_summary(clinic_ids(request.user))
     charts = {
         "chart-reps": to_json(cohort_figure(summary["trends"], "reps_normalized", "Repetitions, normalised (mean)")),
         "chart-force": to_json(

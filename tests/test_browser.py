@@ -30,8 +30,14 @@ def browser_page(live_server):
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(
             executable_path=str(CHROMIUM),
-            args=["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                  "--no-first-run", "--disable-sync"],
+            args=[
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--no-first-run",
+                "--disable-sync",
+            ],
         )
         page = browser.new_page(viewport={"width": 1200, "height": 1000})
         yield page
@@ -47,8 +53,9 @@ def _log_in(page, live_server, username: str, password: str) -> None:
     page.wait_for_url(f"{live_server.url}/")
 
 
-def test_a_therapist_uploads_a_trial_and_sees_its_charts(browser_page, live_server, clinic_world, trial_bundle,
-                                                        tmp_path) -> None:
+def test_a_therapist_uploads_a_trial_and_sees_its_charts(
+    browser_page, live_server, clinic_world, trial_bundle, tmp_path
+) -> None:
     page = browser_page
     _log_in(page, live_server, "owner", "owner-pass-1")
     page.click("text=Upload")

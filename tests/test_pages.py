@@ -29,7 +29,13 @@ def done_trial(clinic_world, trial_bundle) -> Trial:
 
 
 def test_every_page_needs_a_login(clinic_world, done_trial) -> None:
-    for path in ("/", f"/patients/{clinic_world['patient_a'].pk}/", f"/trials/{done_trial.pk}/", "/cohort/", "/upload/"):
+    for path in (
+        "/",
+        f"/patients/{clinic_world['patient_a'].pk}/",
+        f"/trials/{done_trial.pk}/",
+        "/cohort/",
+        "/upload/",
+    ):
         response = Client().get(path)
         assert response.status_code == 302 and response["Location"].startswith("/accounts/login/"), path
 
@@ -66,8 +72,9 @@ def test_an_upload_error_is_shown_next_to_the_field(clinic_world, trial_bundle, 
     shutil.copytree(trial_bundle, bad)
     (bad / "force_plate.csv").write_text("time_s,force_n\n0,1\n1,oops\n")
     with open(zip_folder(bad, tmp_path / "bad.zip"), "rb") as handle:
-        response = _client(clinic_world["owner"]).post("/upload/", {
-            "patient": clinic_world["patient_a"].pk, "week": 2, "date": "2026-01-12", "bundle": handle})
+        response = _client(clinic_world["owner"]).post(
+            "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 2, "date": "2026-01-12", "bundle": handle}
+        )
     assert response.status_code == 200
     assert "force_plate.csv row 2: force_n: &#x27;oops&#x27; is not a number" in response.content.decode()
     assert Trial.objects.count() == 0

@@ -135,8 +135,13 @@ def test_the_summary_takes_the_same_few_queries_for_any_clinic_size(
         for week in (1, 2):
             _trial(patient, week, "left", 0.5, (10, 11), (900.0, 910.0))
     owner = clinic_world["client"](clinic_world["owner"])
-    with django_assert_num_queries(3):  # the caller's clinics, the trials' summaries, the involved legs
+    # Cold: the caller's clinics, the cache key (count, latest change), the accuracy means, the leg pairs, the trends.
+    with django_assert_num_queries(5):
         assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
+    with django_assert_num_queries(2):  # warm: the caller's clinics and the cache key
+        assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
+    _trial(Patient.objects.get(code="Q0"), 3, "left", 0.5, (10, 11), (900.0, 910.0))
+    assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients + 1  # a change shows
 
 
 def test_the_audit_log_records_who_saw_what_and_only_admins_read_it(clinic_world, history) -> None:

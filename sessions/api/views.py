@@ -16,7 +16,7 @@ from sessions.api.renderers import CSVRenderer, cohort_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.models import Session, Trial
-from sessions.progress import cohort_summary
+from sessions.progress import cached_cohort_summary
 from sessions.tasks import enqueue
 
 
@@ -107,7 +107,7 @@ class CohortSummaryView(APIView):
             if not wanted.isdigit() or int(wanted) not in ids:
                 raise NotFound("no such clinic")
             ids = [int(wanted)]
-        document = cohort_summary(ids)
+        document = cached_cohort_summary(ids)
         if request.accepted_renderer.format == "csv":
             return Response(cohort_rows(document))
         return Response(document)
