@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from django import forms
 from django.contrib.auth.decorators import login_required
 from django.db.models import Count, Max, Q
-from django.shortcuts import get_object_or_404, render
+from django.shortcuts import get_object_or_404, redirect, render
 
+from estimation import InputError
+from estimation.calibration import parse_calibration
 from sessions.charts import progress_figure, symmetry_figure, to_json
 from sessions.models import Trial
 from sessions.progress import patient_progress
 
-from .models import AuditEvent, Patient, clinic_ids
+from .models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 
 @login_required
@@ -26,7 +29,10 @@ def patient_list(request):
         patients = patients.filter(code__icontains=query)
     if group in ("aclr", "control"):
         patients = patients.filter(group=group)
-    return render(request, "patients/list.html", {"patients": patients, "q": query, "group": group})
+    machines = Machine.objects.filter(clinic__in=clinic_ids(request.user))
+    return render(
+        request, "patients/list.html", {"patients": patients, "q": query, "group": group, "machines": machines}
+    )
 
 
 @login_required
@@ -69,3 +75,74 @@ def patient_detail(request, pk: int):
         },
     }
     return render(request, "patients/detail.html", context)
+
+
+class PatientForm(forms.ModelForm):
+    class Meta:
+        model = Patient
+        fields = ["clinic", "code", "group", "sex", "birth_year", "height_m", "mass_kg", "involved_leg", "surgery_date"]
+        widgets = {"surgery_date": forms.DateInput(attrs={"type": "date"})}
+
+    def __init__(self, *args, user=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.fields["clinic"].queryset = Clinic.objects.filter(pk__in=clinic_ids(user))
+
+
+class MachineForm(forms.ModelForm):
+    calibration_upload = forms.FileField(required=False, help_text="a ZED .conf or camera .toml file")
+
+    class Meta:
+        model = Machine
+        fields = [
+            "name",
+            "sled_mass_kg",
+            "pulley_inertia_kgm2",
+            "r1_m",
+            "r2_m",
+            "alpha_deg",
+            "beta_deg",
+            "encoder_counts_per_rev",
+            "friction_n",
+            "viscous_ns_per_m",
+            "moving_mass_fraction",
+            "pose_regions",
+        ]
+
+    def clean_calibration_upload(self):
+        upload = self.cleaned_data.get("calibration_upload")
+        if upload:
+            try:
+                parse_calibration(upload.read(), name=upload.name)
+            except InputError as exc:
+                raise forms.ValidationError(str(exc)) from exc
+            upload.seek(0)
+        return upload
+
+
+@login_required
+def patient_edit(request, pk: int | None = None):
+    patient = None
+    if pk is not None:
+        patient = get_object_or_404(Patient, pk=pk, clinic__in=clinic_ids(request.user))
+    form = PatientForm(request.POST or None, instance=patient, user=request.user)
+    if request.method == "POST" and form.is_valid():
+        saved = form.save()
+        AuditEvent.record(request.user, saved, AuditEvent.CHANGE, "patient form")
+        return redirect("page-patient", pk=saved.pk)
+    return render(
+        request, "patients/form.html", {"form": form, "title": f"Patient {patient.code}" if patient else "New patient"}
+    )
+
+
+@login_required
+def machine_edit(request, pk: int):
+    machine = get_object_or_404(Machine, pk=pk, clinic__in=clinic_ids(request.user))
+    form = MachineForm(request.POST or None, request.FILES or None, instance=machine)
+    if request.method == "POST" and form.is_valid():
+        saved = form.save(commit=False)
+        upload = form.cleaned_data.get("calibration_upload")
+        if upload:
+            saved.set_calibration(upload.name, upload.read())
+        saved.save()
+        return redirect("page-machine", pk=saved.pk)
+    return render(request, "patients/form.html", {"form": form, "title": f"Machine {machine.name}", "multipart": True})

@@ -78,3 +78,54 @@ def test_an_upload_error_is_shown_next_to_the_field(clinic_world, trial_bundle, 
     assert response.status_code == 200
     assert "force_plate.csv row 2: force_n: &#x27;oops&#x27; is not a number" in response.content.decode()
     assert Trial.objects.count() == 0
+
+
+def test_patients_and_machines_are_managed_with_validated_forms(clinic_world, trial_bundle) -> None:
+    owner = _client(clinic_world["owner"])
+    created = owner.post(
+        "/patients/new/",
+        {
+            "clinic": clinic_world["clinic_a"].pk,
+            "code": "P02",
+            "group": "aclr",
+            "sex": "unknown",
+            "involved_leg": "right",
+        },
+    )
+    assert created.status_code == 302
+    duplicate = owner.post(
+        "/patients/new/", {"clinic": clinic_world["clinic_a"].pk, "code": "P02", "group": "control", "sex": "unknown"}
+    )
+    assert "already exists" in duplicate.content.decode() or "unique" in duplicate.content.decode().lower()
+    no_leg = owner.post(
+        "/patients/new/", {"clinic": clinic_world["clinic_a"].pk, "code": "P03", "group": "aclr", "sex": "unknown"}
+    )
+    assert "an ACLR patient needs the involved leg" in no_leg.content.decode()
+    foreign = owner.post(
+        "/patients/new/", {"clinic": clinic_world["clinic_b"].pk, "code": "X1", "group": "control", "sex": "unknown"}
+    )
+    assert "Select a valid choice" in foreign.content.decode()
+    assert _client(clinic_world["outsider"]).get(f"/patients/{clinic_world['patient_a'].pk}/edit/").status_code == 404
+    machine = clinic_world["machine_a"]
+    fields = {
+        "name": "MD-122",
+        "sled_mass_kg": 32,
+        "pulley_inertia_kgm2": 0.015,
+        "r1_m": 0.045,
+        "r2_m": 0.09,
+        "alpha_deg": 20,
+        "beta_deg": 15,
+        "encoder_counts_per_rev": 40000,
+        "friction_n": 0,
+        "viscous_ns_per_m": 0,
+        "moving_mass_fraction": 1,
+        "pose_regions": "{}",
+    }
+    with open(trial_bundle / "keypoints.csv", "rb") as wrong:
+        bad = owner.post(f"/machines/{machine.pk}/", {**fields, "calibration_upload": wrong})
+    assert "unknown calibration format" in bad.content.decode()
+    with open(trial_bundle / "calibration.conf", "rb") as good:
+        assert owner.post(f"/machines/{machine.pk}/", {**fields, "calibration_upload": good}).status_code == 302
+    machine.refresh_from_db()
+    assert len(machine.calibration_sha256) == 64
+    assert _client(clinic_world["outsider"]).get(f"/machines/{machine.pk}/").status_code == 404
