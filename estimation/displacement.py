@@ -45,12 +45,17 @@ def plane_displacement(points: np.ndarray) -> np.ndarray:
     if ok.sum() < 3:
         return out
     cloud = points[ok]
-    centred = cloud - cloud.mean(axis=0)
-    _, _, vh = np.linalg.svd(centred, full_matrices=False)
-    first = vh[0]
-    projected = cloud - np.outer(centred @ first, first)
+    centre, first = first_principal_axis(cloud)
+    projected = cloud - np.outer((cloud - centre) @ first, first)
     out[ok] = np.linalg.norm(projected - projected[0], axis=1)
     return out
+
+
+def first_principal_axis(cloud: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and first principal component of a point cloud (the paper's depth-error direction)."""
+    centre = cloud.mean(axis=0)
+    _, _, vh = np.linalg.svd(cloud - centre, full_matrices=False)
+    return centre, vh[0]
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,8 @@ class RailFit:
         Observations kept by the robust reweighting.
     residual_px : ndarray, shape (n_views, n)
         Reprojection residual of each observation on the fitted line, in pixels.
+    points : ndarray, shape (n, 3)
+        The weighted-DLT triangulation of each frame (world frame; ``nan`` without two views).
     """
 
     position: np.ndarray
@@ -77,6 +84,7 @@ class RailFit:
     direction: np.ndarray
     inliers: np.ndarray
     residual_px: np.ndarray
+    points: np.ndarray
 
 
 def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +208,8 @@ def rail_displacement(
         direction, position = -direction, -position
     rotation, translation = world_to_first
     origin, direction = rotation.T @ (origin - translation), rotation.T @ direction
-    return RailFit(position, information, origin, direction, inliers, residual)
+    points = (world - translation) @ rotation
+    return RailFit(position, information, origin, direction, inliers, residual, points)
 
 
 def _in_frame(camera: Camera, rotation: np.ndarray, translation: np.ndarray) -> Camera:

@@ -21,7 +21,7 @@ import numpy as np
 from . import __version__
 from .bundle import TrialData, load_bundle
 from .calibration import Camera
-from .displacement import merge_rail_fits, plane_displacement, rail_displacement
+from .displacement import first_principal_axis, merge_rail_fits, plane_displacement, rail_displacement
 from .errors import InputError
 from .force import machine_force, paper_force
 from .geometry import project_points, rectify_stereo, regulate_y, triangulate_dlt, undistort_points
@@ -57,6 +57,8 @@ class Kinematics:
     reprojection_rmse_px: float | None
     knee_angle_deg: np.ndarray | None
     frame_times: np.ndarray
+    #: The joint's 3-D cloud and the fitted PCA plane (paper) or rail line (default), for the trial page.
+    geometry: dict[str, Any] | None = None
 
 
 def _joint_track(data: TrialData, joint: str) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +146,9 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
     window = _window(data)
     times = data.keypoints.times
     if method == "paper":
-        track, used, rms = _paper_track(data, window)
+        track, used, rms, geometry = _paper_track(data, window)
     else:
-        track, used, rms = _default_track(data, window)
+        track, used, rms, geometry = _default_track(data, window)
     inside = (times >= window[0]) & (times <= window[1])
     return Kinematics(
         method=method,
@@ -156,6 +158,7 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
         reprojection_rmse_px=rms,
         knee_angle_deg=_knee_angles(data),
         frame_times=times,
+        geometry=geometry,
     )
 
 
@@ -172,7 +175,16 @@ def _too_few_frames(data: TrialData, count: int) -> InputError:
     )
 
 
-def _paper_track(data: TrialData, window: tuple[float, float]) -> tuple[Track, np.ndarray, float | None]:
+def _cloud(points: np.ndarray, limit: int = 400) -> list[list[float]]:
+    """At most ``limit`` finite points, evenly taken, rounded to 0.1 mm (for the result document)."""
+    finite = points[np.all(np.isfinite(points), axis=1)]
+    step = max(1, int(np.ceil(finite.shape[0] / limit)))
+    return np.round(finite[::step], 4).tolist()
+
+
+def _paper_track(
+    data: TrialData, window: tuple[float, float]
+) -> tuple[Track, np.ndarray, float | None, dict[str, Any] | None]:
     """Rectify, y-regulate, DLT, PCA plane, distance from the start, moving average."""
     cameras = data.cameras
     pixels, conf = _joint_track(data, data.trial.joint)
@@ -191,10 +203,18 @@ def _paper_track(data: TrialData, window: tuple[float, float]) -> tuple[Track, n
     displacement = plane_displacement(world)
     track = moving_average_track(data.keypoints.times, displacement, window=window)
     usable = np.all(np.isfinite(pixels), axis=2) & (conf > 0)
-    return track, np.isfinite(displacement), _reprojection_rmse(cameras, world, pixels, usable)
+    finite = world[np.all(np.isfinite(world), axis=1)]
+    centre, normal = first_principal_axis(finite)
+    geometry = {
+        "points_m": _cloud(world),
+        "plane": {"centre_m": centre.round(4).tolist(), "normal": normal.round(6).tolist()},
+    }
+    return track, np.isfinite(displacement), _reprojection_rmse(cameras, world, pixels, usable), geometry
 
 
-def _default_track(data: TrialData, window: tuple[float, float]) -> tuple[Track, np.ndarray, float | None]:
+def _default_track(
+    data: TrialData, window: tuple[float, float]
+) -> tuple[Track, np.ndarray, float | None, dict[str, Any] | None]:
     """Rail-line fit per keypoint (each hip on its own for ``hip_mid``), merged, then the P-spline.
 
     Fitting each hip on its own instead of their midpoint keeps the frames where one hip is
@@ -218,7 +238,11 @@ def _default_track(data: TrialData, window: tuple[float, float]) -> tuple[Track,
     track = spline_track(times, position, information, window=window, zero_at=float(times[0]))
     inlier_res = np.concatenate([f.residual_px[f.inliers] for f in fits])
     rms = float(np.sqrt(np.mean(inlier_res**2))) if inlier_res.size else None
-    return track, np.isfinite(position) & (information > 0), rms
+    geometry = {
+        "points_m": _cloud(fits[0].points),
+        "line": {"origin_m": fits[0].origin.round(4).tolist(), "direction": fits[0].direction.round(6).tolist()},
+    }
+    return track, np.isfinite(position) & (information > 0), rms, geometry
 
 
 def estimate_force(kin: Kinematics, data: TrialData, *, machine: Machine | None = None) -> np.ndarray | None:
@@ -386,6 +410,7 @@ def build_result(
         },
         "repetitions": _repetitions(kin, track, force, machine, kin.knee_angle_deg),
         "repetitions_measured": repetitions_measured,
+        "geometry": kin.geometry,
         "trial": {
             "patient_id": data.trial.patient_id,
             "week": data.trial.week,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import plotly.graph_objects as go
 from plotly.utils import PlotlyJSONEncoder
 
@@ -98,3 +99,59 @@ def cohort_figure(trends: dict, key: str, title: str) -> go.Figure:
         for week, mean in zip(block["weeks"], block["mean"], strict=True):
             weeks.setdefault(week, {"week": week, key: {"estimated": None, "measured": None}})[key][side] = mean
     return progress_figure(sorted(weeks.values(), key=lambda w: w["week"]), trends, key, title)
+
+
+def geometry_figure(geometry: dict) -> go.Figure:
+    """The hip's 3-D cloud (camera frame) with the fitted rail line (default) or the PCA plane (paper)."""
+    points = np.asarray(geometry["points_m"], dtype=float).reshape(-1, 3)
+    figure = go.Figure()
+    figure.add_trace(
+        go.Scatter3d(
+            x=points[:, 0],
+            y=points[:, 1],
+            z=points[:, 2],
+            mode="markers",
+            name="hip",
+            marker={"size": 2, "color": "#2e86c1"},
+        )
+    )
+    if "line" in geometry:
+        origin, direction = np.asarray(geometry["line"]["origin_m"]), np.asarray(geometry["line"]["direction"])
+        span = np.ptp((points - origin) @ direction) if len(points) else 0.5
+        ends = np.array([origin - 0.6 * span * direction, origin + 0.6 * span * direction])
+        figure.add_trace(
+            go.Scatter3d(
+                x=ends[:, 0],
+                y=ends[:, 1],
+                z=ends[:, 2],
+                mode="lines",
+                name="rail line",
+                line={"color": "#c0392b", "width": 6},
+            )
+        )
+    if "plane" in geometry:
+        centre, normal = np.asarray(geometry["plane"]["centre_m"]), np.asarray(geometry["plane"]["normal"])
+        u = np.cross(normal, [0.0, 0.0, 1.0] if abs(normal[2]) < 0.9 else [1.0, 0.0, 0.0])
+        u /= np.linalg.norm(u)
+        v = np.cross(normal, u)
+        corners = np.array([centre + 0.4 * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        figure.add_trace(
+            go.Mesh3d(
+                x=corners[:, 0],
+                y=corners[:, 1],
+                z=corners[:, 2],
+                i=[0, 0],
+                j=[1, 2],
+                k=[2, 3],
+                opacity=0.3,
+                color="#7f8c8d",
+                name="PCA plane",
+            )
+        )
+    figure.update_layout(
+        title="Hip point cloud",
+        height=420,
+        margin={"l": 0, "r": 0, "t": 40, "b": 0},
+        scene={"aspectmode": "data", "xaxis_title": "X (m)", "yaxis_title": "Y (m)", "zaxis_title": "Z (m)"},
+    )
+    return figure

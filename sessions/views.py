@@ -12,7 +12,7 @@ from estimation import InputError
 from patients.models import AuditEvent, Patient, clinic_ids
 
 from .bundles import accept_upload
-from .charts import cohort_figure, series_figure, to_json
+from .charts import cohort_figure, geometry_figure, series_figure, to_json
 from .models import Session, Trial, TrialFile
 from .progress import cached_cohort_summary
 from .tasks import enqueue
@@ -36,6 +36,8 @@ def trial_detail(request, pk: int):
         charts["chart-displacement"] = to_json(
             series_figure(result["displacement"], "estimated_m", "measured_m", "Sled displacement", "m")
         )
+        if result.get("geometry"):
+            charts["chart-geometry"] = to_json(geometry_figure(result["geometry"]))
         if result["force"]["estimated_n"]:
             charts["chart-force"] = to_json(
                 series_figure(result["force"], "estimated_n", "measured_n", "Foot-plate force", "N")

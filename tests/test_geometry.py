@@ -161,10 +161,14 @@ def test_it_recovers_rail_displacement_from_noisy_views() -> None:
 def test_merge_puts_both_hips_on_one_direction_and_origin() -> None:
     s = 0.2 * (1 - np.cos(np.linspace(0, 6 * np.pi, 60)))
     d = np.array([-0.96, -0.26, 0.0])
-    left = RailFit(s + 1.0, np.full(60, 2.0), np.zeros(3), d, np.ones((2, 60), bool), np.zeros((2, 60)))
+    left = RailFit(
+        s + 1.0, np.full(60, 2.0), np.zeros(3), d, np.ones((2, 60), bool), np.zeros((2, 60)), np.zeros((60, 3))
+    )
     right_pos = -(s + 5.0)  # fitted with the opposite direction and another origin
     right_pos[10] = np.nan
-    right = RailFit(right_pos, np.full(60, 1.0), np.zeros(3), -d, np.ones((2, 60), bool), np.zeros((2, 60)))
+    right = RailFit(
+        right_pos, np.full(60, 1.0), np.zeros(3), -d, np.ones((2, 60), bool), np.zeros((2, 60)), np.zeros((60, 3))
+    )
     position, information = merge_rail_fits([left, right])
     # Regression: a hip whose sign came out flipped used to be averaged in reversed.
     assert_allclose(position, s + 1.0, atol=1e-12)

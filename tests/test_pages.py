@@ -59,6 +59,7 @@ def test_the_patient_page_shows_the_charts_and_the_formula(clinic_world, done_tr
 def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) -> None:
     page = _client(clinic_world["owner"]).get(f"/trials/{done_trial.pk}/").content.decode()
     assert 'data-chart="chart-displacement"' in page and 'data-chart="chart-force"' in page
+    assert 'data-chart="chart-geometry"' in page  # the hip cloud with the fitted rail line
     assert "Peak velocity m/s" in page and "Re-run the estimation" in page
 
 
