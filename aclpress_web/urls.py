@@ -25,6 +25,7 @@ urlpatterns = [
     path("machines/<int:pk>/", patient_views.machine_edit, name="page-machine"),
     path("trials/<int:pk>/", session_views.trial_detail, name="page-trial"),
     path("trials/<int:pk>/rerun/", session_views.trial_rerun, name="page-trial-rerun"),
+    path("trials/<int:pk>/repetitions.csv", session_views.trial_repetitions_csv, name="page-trial-repetitions-csv"),
     path("trials/<int:pk>/overlays/<int:file_id>/", session_views.trial_overlay, name="page-trial-overlay"),
     path("cohort/", session_views.cohort, name="page-cohort"),
     path("upload/", session_views.upload, name="page-upload"),

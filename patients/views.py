@@ -12,6 +12,7 @@ from estimation.calibration import parse_calibration
 from sessions.charts import progress_figure, symmetry_figure, to_json
 from sessions.models import Trial
 from sessions.progress import patient_progress
+from sessions.views import csv_response
 
 from .models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
@@ -29,6 +30,20 @@ def patient_list(request):
         patients = patients.filter(code__icontains=query)
     if group in ("aclr", "control"):
         patients = patients.filter(group=group)
+    if request.GET.get("format") == "csv":
+        rows = [
+            {
+                "code": p.code,
+                "group": p.group,
+                "involved_leg": p.involved_leg,
+                "last_session": p.last_session,
+                "trials_done": p.done,
+                "in_progress": p.pending,
+                "failed": p.failed,
+            }
+            for p in patients
+        ]
+        return csv_response("patients.csv", rows)
     machines = Machine.objects.filter(clinic__in=clinic_ids(request.user))
     return render(
         request, "patients/list.html", {"patients": patients, "q": query, "group": group, "machines": machines}

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from django import forms
 from django.contrib.auth.decorators import login_required
-from django.http import FileResponse, Http404
+from django.http import FileResponse, Http404, HttpResponse
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
 from estimation import InputError
 from patients.models import AuditEvent, Patient, clinic_ids
 
+from .api.renderers import CSVRenderer
 from .bundles import accept_upload
 from .charts import cohort_figure, geometry_figure, series_figure, to_json
 from .models import Session, Trial, TrialFile
@@ -49,6 +50,27 @@ def trial_detail(request, pk: int):
         "overlays": trial.files.filter(kind=TrialFile.OVERLAY).order_by("name"),
     }
     return render(request, "sessions/trial.html", context)
+
+
+def csv_response(filename: str, rows: list[dict]) -> HttpResponse:
+    """A CSV download of flat rows (the same writer as the API's ``?format=csv``)."""
+    response = HttpResponse(CSVRenderer().render(rows), content_type="text/csv; charset=utf-8")
+    response["Content-Disposition"] = f'attachment; filename="{filename}"'
+    return response
+
+
+@login_required
+def trial_repetitions_csv(request, pk: int):
+    trial = _trial(request, pk)
+    result = trial.current_run.result if trial.current_run else None
+    if not result:
+        raise Http404("the trial has no results yet")
+    AuditEvent.record(request.user, trial.session.patient, AuditEvent.EXPORT, f"repetitions of trial {trial.pk}")
+    rows = [
+        {"repetition": k + 1, **{key: ("; ".join(v) if isinstance(v, list) else v) for key, v in rep.items()}}
+        for k, rep in enumerate(result.get("repetitions") or [])
+    ]
+    return csv_response(f"trial-{trial.pk}-repetitions.csv", rows)
 
 
 @login_required

@@ -130,3 +130,16 @@ def test_patients_and_machines_are_managed_with_validated_forms(clinic_world, tr
     machine.refresh_from_db()
     assert len(machine.calibration_sha256) == 64
     assert _client(clinic_world["outsider"]).get(f"/machines/{machine.pk}/").status_code == 404
+
+
+def test_the_tables_export_as_csv(clinic_world, done_trial) -> None:
+    owner = _client(clinic_world["owner"])
+    reps = owner.get(f"/trials/{done_trial.pk}/repetitions.csv")
+    assert reps["Content-Type"].startswith("text/csv")
+    lines = reps.content.decode().splitlines()
+    assert lines[0].startswith("repetition,start_s,end_s,duration_s,range_m")
+    assert len(lines) - 1 == len(done_trial.current_run.result["repetitions"])
+    patients = owner.get("/?format=csv").content.decode().splitlines()
+    assert patients[0] == "code,group,involved_leg,last_session,trials_done,in_progress,failed"
+    assert patients[1].startswith("P01,aclr,left,")
+    assert _client(clinic_world["outsider"]).get(f"/trials/{done_trial.pk}/repetitions.csv").status_code == 404
