@@ -12,7 +12,7 @@ from estimation import InputError
 from patients.models import AuditEvent, Patient, clinic_ids
 
 from .api.renderers import CSVRenderer
-from .bundles import accept_upload
+from .bundles import SINGLE_FILES, accept_upload
 from .charts import cohort_figure, geometry_figure, series_figure, to_json
 from .models import Session, Trial, TrialFile
 from .progress import cached_cohort_summary
@@ -107,11 +107,22 @@ class UploadForm(forms.Form):
     patient = forms.ModelChoiceField(queryset=Patient.objects.none())
     week = forms.IntegerField(min_value=1, help_text="1-based week of the programme")
     date = forms.DateField(widget=forms.DateInput(attrs={"type": "date"}))
-    bundle = forms.FileField(help_text="a zip of the trial bundle (trial.json and the files it names)")
+    bundle = forms.FileField(required=False, help_text="a zip of the trial bundle (trial.json and the files it names)")
+    trial_json = forms.FileField(required=False, label="or trial.json", help_text="with the single files it names:")
 
     def __init__(self, *args, user=None, **kwargs):
         super().__init__(*args, **kwargs)
         self.fields["patient"].queryset = Patient.objects.filter(clinic__in=clinic_ids(user))
+        for name in SINGLE_FILES:
+            self.fields[name] = forms.FileField(required=False, label=name.replace("_", " "))
+
+    def clean(self):
+        data = super().clean()
+        if not data.get("bundle") and not data.get("trial_json"):
+            self.add_error("bundle", "send a bundle zip, or trial.json and its files")
+        if data.get("bundle") and any(data.get(k) for k in ("trial_json", *SINGLE_FILES)):
+            self.add_error("bundle", "send either a bundle zip or single files, not both")
+        return data
 
 
 @login_required
@@ -122,10 +133,14 @@ def upload(request):
         session, _ = Session.objects.get_or_create(
             patient=patient, week=form.cleaned_data["week"], defaults={"date": form.cleaned_data["date"]}
         )
+        files = {k: form.cleaned_data[k] for k in ("trial_json", *SINGLE_FILES) if form.cleaned_data.get(k)}
         try:
-            trial = accept_upload(session, machine=patient.clinic.machines.first(), bundle=form.cleaned_data["bundle"])
+            trial = accept_upload(
+                session, machine=patient.clinic.machines.first(), bundle=form.cleaned_data.get("bundle"), files=files
+            )
         except InputError as exc:
-            form.add_error("bundle", str(exc))
+            field = exc.field if exc.field in form.fields else "trial_json" if files else "bundle"
+            form.add_error(field, str(exc))
         else:
             AuditEvent.record(request.user, patient, AuditEvent.UPLOAD, f"trial {trial.pk}")
             enqueue(trial)

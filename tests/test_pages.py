@@ -143,3 +143,26 @@ def test_the_tables_export_as_csv(clinic_world, done_trial) -> None:
     assert patients[0] == "code,group,involved_leg,last_session,trials_done,in_progress,failed"
     assert patients[1].startswith("P01,aclr,left,")
     assert _client(clinic_world["outsider"]).get(f"/trials/{done_trial.pk}/repetitions.csv").status_code == 404
+
+
+def test_the_upload_page_takes_single_files_too(clinic_world, trial_bundle) -> None:
+    names = {
+        "trial_json": "trial.json",
+        "calibration": "calibration.conf",
+        "keypoints": "keypoints.csv",
+        "encoder": "encoder.csv",
+        "force_plate": "force_plate.csv",
+    }
+    handles = {k: open(trial_bundle / v, "rb") for k, v in names.items()}
+    try:
+        response = _client(clinic_world["owner"]).post(
+            "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19", **handles}
+        )
+    finally:
+        for handle in handles.values():
+            handle.close()
+    assert response.status_code == 302 and Trial.objects.count() == 1
+    empty = _client(clinic_world["owner"]).post(
+        "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19"}
+    )
+    assert "send a bundle zip, or trial.json and its files" in empty.content.decode()
