@@ -146,3 +146,31 @@ def upload(request):
             enqueue(trial)
             return redirect("page-trial", pk=trial.pk)
     return render(request, "sessions/upload.html", {"form": form})
+
+
+class SessionForm(forms.ModelForm):
+    class Meta:
+        model = Session
+        fields = ["date", "week", "body_mass_kg", "notes"]
+        widgets = {"date": forms.DateInput(attrs={"type": "date"})}
+
+    def clean_week(self):
+        week = self.cleaned_data["week"]
+        if week < 1:
+            raise forms.ValidationError("weeks of the programme count from 1")
+        return week
+
+
+@login_required
+def session_edit(request, patient_pk: int, pk: int | None = None):
+    patient = get_object_or_404(Patient, pk=patient_pk, clinic__in=clinic_ids(request.user))
+    session = get_object_or_404(Session, pk=pk, patient=patient) if pk is not None else None
+    form = SessionForm(request.POST or None, instance=session)
+    if request.method == "POST" and form.is_valid():
+        saved = form.save(commit=False)
+        saved.patient = patient
+        saved.save()
+        AuditEvent.record(request.user, patient, AuditEvent.CHANGE, f"session {saved.pk}")
+        return redirect("page-patient", pk=patient.pk)
+    title = f"{patient.code}: session week {session.week}" if session else f"{patient.code}: new session"
+    return render(request, "patients/form.html", {"form": form, "title": title})

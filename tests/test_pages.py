@@ -166,3 +166,22 @@ def test_the_upload_page_takes_single_files_too(clinic_world, trial_bundle) -> N
         "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19"}
     )
     assert "send a bundle zip, or trial.json and its files" in empty.content.decode()
+
+
+def test_sessions_are_created_and_edited_with_a_validated_form(clinic_world) -> None:
+    owner = _client(clinic_world["owner"])
+    patient = clinic_world["patient_a"]
+    assert owner.post(f"/patients/{patient.pk}/sessions/new/", {"date": "2026-02-02", "week": 0}).status_code == 200
+    response = owner.post(f"/patients/{patient.pk}/sessions/new/", {"date": "2026-02-02", "week": 5, "notes": "ok"})
+    assert response.status_code == 302 and patient.sessions.filter(week=5).exists()
+    session = clinic_world["session_a"]
+    edited = owner.post(
+        f"/patients/{patient.pk}/sessions/{session.pk}/", {"date": "2026-01-06", "week": 1, "body_mass_kg": 79.0}
+    )
+    assert edited.status_code == 302
+    session.refresh_from_db()
+    assert session.body_mass_kg == 79.0
+    outsider = _client(clinic_world["outsider"])
+    assert outsider.get(f"/patients/{patient.pk}/sessions/{session.pk}/").status_code == 404
+    # Another clinic's patient's id with one's own session's id: still 404.
+    assert outsider.get(f"/patients/{clinic_world['patient_b'].pk}/sessions/{session.pk}/").status_code == 404
