@@ -59,6 +59,20 @@ def calibration_path(instance: Machine, filename: str) -> str:
 class Machine(models.Model):
     """A leg-press profile: the ``machine`` block of trial.json plus the camera's current calibration."""
 
+    #: The dynamic-model parameters, the fields of the ``machine`` block (forms and the API list them).
+    PARAMETERS = (
+        "sled_mass_kg",
+        "pulley_inertia_kgm2",
+        "r1_m",
+        "r2_m",
+        "alpha_deg",
+        "beta_deg",
+        "encoder_counts_per_rev",
+        "friction_n",
+        "viscous_ns_per_m",
+        "moving_mass_fraction",
+    )
+
     clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="machines")
     name = models.CharField(max_length=200)
     sled_mass_kg = models.FloatField(default=32.0, validators=[MinValueValidator(0.1)])
@@ -86,19 +100,7 @@ class Machine(models.Model):
 
     def as_estimation_machine(self) -> estimation.Machine:
         """The stored profile as the estimation core's :class:`~estimation.Machine`."""
-        return estimation.Machine(
-            name=self.name,
-            sled_mass_kg=self.sled_mass_kg,
-            pulley_inertia_kgm2=self.pulley_inertia_kgm2,
-            r1_m=self.r1_m,
-            r2_m=self.r2_m,
-            alpha_deg=self.alpha_deg,
-            beta_deg=self.beta_deg,
-            encoder_counts_per_rev=self.encoder_counts_per_rev,
-            friction_n=self.friction_n,
-            viscous_ns_per_m=self.viscous_ns_per_m,
-            moving_mass_fraction=self.moving_mass_fraction,
-        )
+        return estimation.Machine(name=self.name, **{field: getattr(self, field) for field in self.PARAMETERS})
 
     def clean(self) -> None:
         try:

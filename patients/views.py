@@ -108,20 +108,7 @@ class MachineForm(forms.ModelForm):
 
     class Meta:
         model = Machine
-        fields = [
-            "name",
-            "sled_mass_kg",
-            "pulley_inertia_kgm2",
-            "r1_m",
-            "r2_m",
-            "alpha_deg",
-            "beta_deg",
-            "encoder_counts_per_rev",
-            "friction_n",
-            "viscous_ns_per_m",
-            "moving_mass_fraction",
-            "pose_regions",
-        ]
+        fields = ["name", *Machine.PARAMETERS, "pose_regions"]
 
     def clean_calibration_upload(self):
         upload = self.cleaned_data.get("calibration_upload")
