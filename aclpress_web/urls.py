@@ -6,8 +6,9 @@ from rest_framework.routers import DefaultRouter
 
 from patients import views as patient_views
 from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, PatientViewSet
+from sessions import pages as session_pages
 from sessions import views as session_views
-from sessions.api.views import CohortSummaryView, SessionViewSet, TrialViewSet
+from sessions.api.views import CohortSummaryView, PatientProgressViewSet, SessionViewSet, TrialViewSet
 
 router = DefaultRouter()
 router.register("clinics", ClinicViewSet)
@@ -18,8 +19,8 @@ router.register("trials", TrialViewSet)
 router.register("audit", AuditEventViewSet, basename="audit")
 
 urlpatterns = [
-    path("", patient_views.patient_list, name="page-patients"),
-    path("patients/<int:pk>/", patient_views.patient_detail, name="page-patient"),
+    path("", session_pages.patient_list, name="page-patients"),
+    path("patients/<int:pk>/", session_pages.patient_detail, name="page-patient"),
     path("patients/new/", patient_views.patient_edit, name="page-patient-new"),
     path("patients/<int:pk>/edit/", patient_views.patient_edit, name="page-patient-edit"),
     path("machines/<int:pk>/", patient_views.machine_edit, name="page-machine"),
@@ -29,13 +30,18 @@ urlpatterns = [
     path("trials/<int:pk>/rerun/", session_views.trial_rerun, name="page-trial-rerun"),
     path("trials/<int:pk>/repetitions.csv", session_views.trial_repetitions_csv, name="page-trial-repetitions-csv"),
     path("trials/<int:pk>/overlays/<int:file_id>/", session_views.trial_overlay, name="page-trial-overlay"),
-    path("cohort/", session_views.cohort, name="page-cohort"),
+    path("cohort/", session_pages.cohort, name="page-cohort"),
     path("upload/", session_views.upload, name="page-upload"),
     path("accounts/", include("django.contrib.auth.urls")),
     path("admin/", admin.site.urls),
     path("api-auth/", include("rest_framework.urls")),
     path("api/v1/auth/token/", obtain_auth_token, name="api-token"),
     path("api/v1/cohort/summary/", CohortSummaryView.as_view(), name="cohort-summary"),
+    path(
+        "api/v1/patients/<int:pk>/progress/",
+        PatientProgressViewSet.as_view({"get": "retrieve"}),
+        name="patient-progress",
+    ),
     path("api/v1/", include(router.urls)),
     path("api/schema/", SpectacularAPIView.as_view(), name="schema"),
     path("api/docs/", SpectacularSwaggerView.as_view(url_name="schema"), name="api-docs"),

@@ -1,30 +1,66 @@
 """AclPress estimation core: stereo keypoints to leg-press displacement, force, repetitions and symmetry.
 
-Django-free and pure: functions on numpy arrays and trial bundles. The public API:
+Django-free and pure: functions on numpy arrays and trial bundles. The platform imports
+only what this module exports:
 
 - :func:`run_trial` - one trial bundle to its result document (the worker's entry point);
 - :func:`run_cohort` - a cohort folder to Table I and the progress trends;
-- :func:`load_bundle`, :func:`estimate_kinematics`, :func:`build_result` - the steps of ``run_trial``;
-- :class:`Machine`, :class:`InputError`.
+- :func:`load_bundle`, :func:`estimate_kinematics`, :func:`build_result`, :func:`measure` - the steps of ``run_trial``;
+- :func:`validate_bundle`, :func:`extract_bundle`, :func:`read_cohort` - checking what a clinic uploads;
+- :func:`parse_calibration`, :func:`parse_pose_regions` - the machine profile's files and fields;
+- :class:`TrialSummary`, :func:`table_one`, :func:`cohort_trends`, :func:`patient_weeks` - the summaries;
+- :class:`Machine`, :class:`TrialSpec`, :class:`TrialData`, :class:`InputError`, :data:`METHODS`.
 
-Methods follow Kim et al., "Automated Camera-Based Estimation of Rehabilitation Criteria
-Following ACL Reconstruction" (2018); see ``docs/methods.md``.
+The package's folders follow the method: ``io/`` reads what clinics send, the numeric steps
+(``geometry``, ``displacement``, ``smoothing``, ``force``, ``repetitions``, ``trends``,
+``scoring``) are modules of their own, ``methods/`` composes them into the ``paper`` and
+``default`` methods, ``result`` and ``summary`` write the documents, ``pose/`` turns video
+into keypoints and ``tools/`` holds the command line, the synthetic cohorts and the
+benchmarks. Methods follow Kim et al., "Automated Camera-Based Estimation of Rehabilitation
+Criteria Following ACL Reconstruction" (2018); see ``docs/methods.md`` and ``docs/architecture.md``.
 """
 
 __version__ = "0.1.0"
 
-from .bundle import TrialData, load_bundle
+from .cohort import run_cohort
 from .errors import InputError
+from .io import (
+    TrialData,
+    TrialSpec,
+    extract_bundle,
+    load_bundle,
+    parse_calibration,
+    parse_pose_regions,
+    read_cohort,
+    validate_bundle,
+)
 from .machine import Machine
-from .pipeline import METHODS, build_result, estimate_kinematics, run_trial
+from .methods import METHODS
+from .pipeline import estimate_kinematics, run_trial
+from .result import build_result, measure
+from .summary import TREND_LOAD_BW, TrialSummary, cohort_trends, patient_weeks, same_load, table_one
 
 __all__ = [
     "METHODS",
+    "TREND_LOAD_BW",
     "InputError",
     "Machine",
     "TrialData",
+    "TrialSpec",
+    "TrialSummary",
     "build_result",
+    "cohort_trends",
     "estimate_kinematics",
+    "extract_bundle",
     "load_bundle",
+    "measure",
+    "parse_calibration",
+    "parse_pose_regions",
+    "patient_weeks",
+    "read_cohort",
+    "run_cohort",
     "run_trial",
+    "same_load",
+    "table_one",
+    "validate_bundle",
 ]

@@ -20,8 +20,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .calibration import Camera
 from .geometry import triangulate_dlt
+from .io.calibration import Camera
 from .robust import tukey_weights
 
 

@@ -17,8 +17,8 @@ patient's mass rides with the sled (the legs pivot on the fixed feet):
         + \\tfrac{r_2}{r_1} m_w g + (\\phi m + m_s) g \\sin\\beta
         + F_c \\tanh(\\dot x / v_0) + c\\,\\dot x
 
-:func:`fit_machine` estimates ``phi, F_c, c`` by linear least squares from trials that
-have a force plate.
+:func:`fit_machine` estimates ``phi, F_c, c`` by bounded linear least squares from trials
+that have a force plate.
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import cholesky, solve_triangular
+from scipy.optimize import lsq_linear
 
 from .machine import Machine
 
@@ -118,21 +120,28 @@ def normal_equations(sample: FitSample, machine: Machine) -> NormalEquations:
     return NormalEquations(x.T @ x, x.T @ target, int(ok.sum()))
 
 
+#: Bounds of the fitted ``(phi, F_c, c)``: a share of the body between none and 1.5 times it
+#: (the feet-fixed legs can add inertia), and friction that resists motion.
+FIT_BOUNDS = (np.array([0.0, 0.0, 0.0]), np.array([1.5, np.inf, np.inf]))
+
+
 def solve_machine(equations: NormalEquations, machine: Machine, *, ridge: float = 1e-9) -> Machine:
     """Machine with ``moving_mass_fraction``, ``friction_n``, ``viscous_ns_per_m`` from summed normal equations.
 
+    The bounded least-squares problem is solved by ``scipy.optimize.lsq_linear`` on the
+    equivalent square system ``R x = R^-T X^T y`` (``R`` the Cholesky factor of the Gram
+    matrix), so a parameter at its bound leaves the others at their constrained optimum.
     A small ridge, relative to each regressor's own scale, keeps the solve defined when a
     regressor does not vary (e.g. a single trial at constant speed).
     """
     if equations.samples < 10:
         raise ValueError(f"fitting a machine needs force-plate samples from trials; got {equations.samples}")
     gram = equations.gram + ridge * np.diag(np.diag(equations.gram))
-    phi, friction, viscous = np.linalg.solve(gram, equations.moment)
+    upper = cholesky(gram)
+    target = solve_triangular(upper, equations.moment, trans="T")
+    phi, friction, viscous = lsq_linear(upper, target, bounds=FIT_BOUNDS).x
     return replace(
-        machine,
-        moving_mass_fraction=float(np.clip(phi, 0.0, 1.5)),
-        friction_n=float(max(friction, 0.0)),
-        viscous_ns_per_m=float(max(viscous, 0.0)),
+        machine, moving_mass_fraction=float(phi), friction_n=float(friction), viscous_ns_per_m=float(viscous)
     )
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .calibration import Camera
+from .io.calibration import Camera
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
 
@@ -69,11 +69,6 @@ def project_points(camera: Camera, world: np.ndarray) -> np.ndarray:
         projected, _ = cv2.projectPoints(world[ok], rvec, camera.translation, camera.matrix, camera.distortion)
         out[ok] = projected.reshape(-1, 2)
     return out
-
-
-def depth(camera: Camera, world: np.ndarray) -> np.ndarray:
-    """Depth (camera z) of world points."""
-    return (np.asarray(world, dtype=float).reshape(-1, 3) @ camera.rotation.T + camera.translation)[:, 2]
 
 
 @dataclass(frozen=True)

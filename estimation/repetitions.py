@@ -17,9 +17,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import find_peaks
 
-#: Flags a therapist looks for (the paper's Discussion: control, breaks, slamming, hyper-extension).
-FLAGS = ("break", "incomplete", "slam", "hyperextension")
-
 
 def _downward_crossings(x: np.ndarray) -> np.ndarray:
     """Indices ``i`` where the centred signal crosses zero downwards between samples i and i+1."""

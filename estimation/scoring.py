@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.signal import correlate, correlation_lags, find_peaks
 
 from .machine import Machine
 
@@ -56,6 +58,12 @@ def count_error(estimated: float | None, measured: float | None) -> float | None
     return abs(estimated - measured) / measured
 
 
+def _uniform(times: np.ndarray, values: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    grid = np.arange(times[0], times[-1], step)
+    resampled = np.interp(grid, times, values)
+    return grid, resampled - resampled.mean()
+
+
 def estimate_clock_offset(
     camera_time: np.ndarray,
     camera_displacement: np.ndarray,
@@ -64,13 +72,16 @@ def estimate_clock_offset(
     *,
     max_offset_s: float = 2.0,
     coarse_step_s: float = 0.01,
+    candidates: int = 3,
 ) -> float:
     """Sensor-minus-camera clock offset that best aligns two displacement tracks.
 
-    Minimises the RMSE between the camera track and the sensor track shifted by the
-    offset, over a grid of ``coarse_step_s`` within ``+-max_offset_s``, then refines to
-    1 ms around the best grid point. The mean of each track is removed at every lag so
-    that a different zero does not bias the match.
+    Both tracks are resampled every ``coarse_step_s`` and cross-correlated
+    (``scipy.signal.correlate``, lags by ``correlation_lags``) within ``+-max_offset_s``.
+    Repetitions make the correlation periodic, so the ``candidates`` highest peaks are each
+    refined by ``scipy.optimize.minimize_scalar`` on the variance of the difference between
+    the tracks (the mean removed, so a different zero does not bias the match), and the
+    lowest wins.
     """
     ok = np.isfinite(camera_displacement)
     t, x = camera_time[ok], camera_displacement[ok]
@@ -83,7 +94,19 @@ def estimate_clock_offset(
         d = np.interp(at[inside], sensor_time, sensor_displacement) - x[inside]
         return float(np.var(d))
 
-    coarse = np.arange(-max_offset_s, max_offset_s + 1e-9, coarse_step_s)
-    best = float(coarse[int(np.argmin([cost(o) for o in coarse]))])
-    fine = np.arange(best - coarse_step_s, best + coarse_step_s + 1e-9, 0.001)
-    return float(fine[int(np.argmin([cost(o) for o in fine]))])
+    camera_grid, camera_x = _uniform(t, x, coarse_step_s)
+    sensor_grid, sensor_x = _uniform(sensor_time, sensor_displacement, coarse_step_s)
+    correlation = correlate(sensor_x, camera_x, mode="full")
+    offsets = sensor_grid[0] - camera_grid[0] + coarse_step_s * correlation_lags(sensor_x.size, camera_x.size)
+    allowed = np.abs(offsets) <= max_offset_s
+    if not allowed.any():
+        return 0.0
+    offsets, correlation = offsets[allowed], correlation[allowed]
+    peaks, _ = find_peaks(correlation)
+    starts = offsets[peaks[np.argsort(correlation[peaks])[::-1][:candidates]]] if peaks.size else offsets[[0, -1]]
+    best = (math.inf, 0.0)
+    for start in starts:
+        low, high = max(start - coarse_step_s, -max_offset_s), min(start + coarse_step_s, max_offset_s)
+        found = minimize_scalar(cost, bounds=(low, high), method="bounded", options={"xatol": 1e-4})
+        best = min(best, (float(found.fun), float(found.x)))
+    return best[1]

@@ -23,6 +23,8 @@ import numpy as np
 from scipy.interpolate import BSpline
 from scipy.linalg import cho_factor, cho_solve, eigh
 from scipy.ndimage import uniform_filter1d
+from scipy.optimize import minimize_scalar
+from scipy.stats import median_abs_deviation
 
 from .robust import tukey_weights
 
@@ -86,7 +88,9 @@ def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndar
 
     With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
     ``B V (I + lam mu)^-1 V^T B^T W y`` and the hat matrix's trace is ``sum 1 / (1 + lam mu)``,
-    so the whole GCV curve costs one ``eigh``.
+    so each GCV score costs two small products. The GCV curve can have several minima: a
+    grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
+    ``scipy.optimize.minimize_scalar`` refines ``log10 lam`` within a decade of it.
     """
     gram = basis.T @ (basis * w[:, None])
     gram += 1e-9 * np.trace(gram) / gram.shape[0] * np.eye(gram.shape[0])
@@ -95,17 +99,21 @@ def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndar
     projected = vectors.T @ (basis.T @ (w * y))
     fitted_basis = basis @ vectors
     n = y.size
-    best = (np.inf, 0.0)
-    for lam in np.logspace(-8, 4, 49):
-        shrink = 1.0 / (1.0 + lam * mu)
-        residual = y - fitted_basis @ (shrink * projected)
+
+    def score(log_lam: float) -> float:
+        shrink = 1.0 / (1.0 + 10.0**log_lam * mu)
         dof = GCV_GAMMA * float(np.sum(shrink))
         if dof >= n - 1:
-            continue
-        score = n * float(np.sum(w * residual**2)) / (n - dof) ** 2
-        if score < best[0]:
-            best = (score, float(lam))
-    lam = best[1]
+            return np.inf
+        residual = y - fitted_basis @ (shrink * projected)
+        return n * float(np.sum(w * residual**2)) / (n - dof) ** 2
+
+    grid = np.arange(-8.0, 4.5, 1.0)
+    scores = [score(v) for v in grid]
+    start = float(grid[int(np.argmin(scores))])
+    found = minimize_scalar(score, bounds=(max(start - 1.0, -8.0), min(start + 1.0, 4.0)), method="bounded")
+    log_lam = float(found.x) if found.fun <= min(scores) else start
+    lam = 10.0**log_lam
     return vectors @ (projected / (1.0 + lam * mu)), lam
 
 
@@ -163,7 +171,7 @@ def spline_track(
     coefficients, lam = _gcv_solve(basis, y, w, penalty)
     for _ in range(robust_rounds):
         standardised = (y - basis @ coefficients) * np.sqrt(w)
-        scale = 1.4826 * np.median(np.abs(standardised)) + 1e-12
+        scale = median_abs_deviation(standardised, scale="normal") + 1e-12
         robust = w * tukey_weights(standardised / scale)
         lhs = basis.T @ (basis * robust[:, None]) + lam * penalty
         lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])

@@ -12,6 +12,8 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
+from scipy.stats import linregress
 
 
 @dataclass(frozen=True)
@@ -32,22 +34,20 @@ class Trend:
         }
 
 
-def linear_trend(weeks: np.ndarray, values: np.ndarray) -> Trend | None:
-    """Ordinary least squares of ``values`` on ``weeks``.
+def linear_trend(weeks: ArrayLike, values: ArrayLike) -> Trend | None:
+    """Ordinary least squares of ``values`` on ``weeks`` (``scipy.stats.linregress``).
 
     ``increase_pct`` is ``100 * slope * (last week - first week)``: the change over the
-    study in percentage points of the normalised scale. ``r2`` is ``None`` when the values
-    do not vary. Returns ``None`` with fewer than two distinct weeks.
+    study in percentage points of the normalised scale. ``r2`` is the squared correlation,
+    ``None`` when the values do not vary. Returns ``None`` with fewer than two distinct weeks.
     """
     weeks = np.asarray(weeks, dtype=float)
     values = np.asarray(values, dtype=float)
     if np.unique(weeks).size < 2:
         return None
-    slope, intercept = np.polyfit(weeks, values, 1)
-    fitted = intercept + slope * weeks
-    total = float(np.sum((values - values.mean()) ** 2))
-    r2 = None if total == 0 else 1.0 - float(np.sum((values - fitted) ** 2)) / total
-    return Trend(float(slope), float(intercept), r2, float(100.0 * slope * (weeks.max() - weeks.min())))
+    fit = linregress(weeks, values)
+    r2 = None if np.ptp(values) == 0 else float(fit.rvalue**2)
+    return Trend(float(fit.slope), float(fit.intercept), r2, float(100.0 * fit.slope * (weeks.max() - weeks.min())))
 
 
 def normalise_by_patient_max(records: list[tuple[str, int, float]]) -> list[tuple[str, int, float]]:

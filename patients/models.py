@@ -12,15 +12,34 @@ from django.core.validators import MaxValueValidator, MinValueValidator, RegexVa
 from django.db import models
 
 import estimation
-from estimation.bundle import parse_pose_regions
-from estimation.calibration import parse_calibration
+
+
+def clinic_ids(user) -> list[int]:
+    """The clinics whose data ``user`` may see (none for an anonymous user)."""
+    if user is None or not user.is_authenticated:
+        return []
+    return list(Membership.objects.filter(user=user).values_list("clinic_id", flat=True))
+
+
+class ClinicScopedQuerySet(models.QuerySet):
+    """Rows of the caller's clinics: pages and API alike call :meth:`for_user`, so another clinic's row is a 404.
+
+    Each model names the lookup from itself to its clinic in ``CLINIC_PATH``.
+    """
+
+    def for_user(self, user) -> ClinicScopedQuerySet:
+        return self.filter(**{f"{self.model.CLINIC_PATH}__in": clinic_ids(user)})
 
 
 class Clinic(models.Model):
+    CLINIC_PATH = "pk"
+
     name = models.CharField(max_length=200, unique=True)
     #: Limb symmetry index below which a week is shown as short of return-to-sport (no standard sets it).
     symmetry_threshold_pct = models.FloatField(default=90.0, validators=[MinValueValidator(0), MaxValueValidator(100)])
     created = models.DateTimeField(auto_now_add=True)
+
+    objects = ClinicScopedQuerySet.as_manager()
 
     class Meta:
         ordering = ["name"]
@@ -45,19 +64,14 @@ class Membership(models.Model):
         return f"{self.user} at {self.clinic} ({self.role})"
 
 
-def clinic_ids(user) -> list[int]:
-    """The clinics whose data ``user`` may see (none for an anonymous user)."""
-    if user is None or not user.is_authenticated:
-        return []
-    return list(Membership.objects.filter(user=user).values_list("clinic_id", flat=True))
-
-
 def calibration_path(instance: Machine, filename: str) -> str:
     return f"clinic-{instance.clinic_id}/machines/calibration-{date.today():%Y%m%d}-{filename}"
 
 
 class Machine(models.Model):
     """A leg-press profile: the ``machine`` block of trial.json plus the camera's current calibration."""
+
+    CLINIC_PATH = "clinic"
 
     #: The dynamic-model parameters, the fields of the ``machine`` block (forms and the API list them).
     PARAMETERS = (
@@ -91,6 +105,8 @@ class Machine(models.Model):
     pose_regions = models.JSONField(default=dict, blank=True)
     calibration_sha256 = models.CharField(max_length=64, blank=True, editable=False)
 
+    objects = ClinicScopedQuerySet.as_manager()
+
     class Meta:
         ordering = ["name"]
         constraints = [models.UniqueConstraint(fields=["clinic", "name"], name="machine_name_unique_in_clinic")]
@@ -103,19 +119,32 @@ class Machine(models.Model):
         return estimation.Machine(name=self.name, **{field: getattr(self, field) for field in self.PARAMETERS})
 
     def clean(self) -> None:
+        """Every rule of a machine profile: forms and serializers both call this."""
         try:
-            parse_pose_regions(self.pose_regions or None, file="machine")
+            estimation.parse_pose_regions(self.pose_regions or None, file="machine")
         except estimation.InputError as exc:
             raise ValidationError({"pose_regions": exc.detail}) from exc
+        same_name = Machine.objects.filter(clinic_id=self.clinic_id, name=self.name).exclude(pk=self.pk)
+        if self.clinic_id is not None and same_name.exists():
+            raise ValidationError({"name": "another machine of this clinic has this name"})
+
+    @staticmethod
+    def check_calibration(name: str, data: bytes) -> None:
+        """A ``ValidationError`` with the core's sentence unless ``data`` is a calibration the core reads."""
+        try:
+            estimation.parse_calibration(data, name=name)
+        except estimation.InputError as exc:
+            raise ValidationError(str(exc)) from exc
 
     def set_calibration(self, name: str, data: bytes) -> None:
-        """Store a new calibration file (validated by the estimation core's reader first)."""
-        parse_calibration(data, name=name)
+        """Store a new calibration file (checked by :meth:`check_calibration` first)."""
+        self.check_calibration(name, data)
         self.calibration.save(name, ContentFile(data), save=False)
         self.calibration_sha256 = hashlib.sha256(data).hexdigest()
 
 
 class Patient(models.Model):
+    CLINIC_PATH = "clinic"
     GROUPS = [("aclr", "ACL reconstruction"), ("control", "Control")]
     LEGS = [("left", "Left"), ("right", "Right")]
     SEXES = [("female", "Female"), ("male", "Male"), ("other", "Other"), ("unknown", "Not recorded")]
@@ -136,6 +165,8 @@ class Patient(models.Model):
     created = models.DateTimeField(auto_now_add=True)
     modified = models.DateTimeField(auto_now=True)
 
+    objects = ClinicScopedQuerySet.as_manager()
+
     class Meta:
         ordering = ["code"]
         constraints = [models.UniqueConstraint(fields=["clinic", "code"], name="patient_code_unique_in_clinic")]
@@ -144,12 +175,18 @@ class Patient(models.Model):
         return self.code
 
     def clean(self) -> None:
-        if self.group == "aclr" and self.involved_leg is None:
+        """Every rule of a patient record: forms and serializers both call this."""
+        if self.group == "aclr" and not self.involved_leg:
             raise ValidationError({"involved_leg": "an ACLR patient needs the involved leg"})
+        same_code = Patient.objects.filter(clinic_id=self.clinic_id, code=self.code).exclude(pk=self.pk)
+        if self.clinic_id is not None and same_code.exists():
+            raise ValidationError({"code": "another patient of this clinic has this code"})
 
 
 class AuditEvent(models.Model):
     """Who viewed or changed which patient's data, when: readable by the clinic's admins."""
+
+    CLINIC_PATH = "clinic"
 
     VIEW, CHANGE, DELETE, UPLOAD, EXPORT = "view", "change", "delete", "upload", "export"
     ACTIONS = [(a, a) for a in (VIEW, CHANGE, DELETE, UPLOAD, EXPORT)]
@@ -162,6 +199,8 @@ class AuditEvent(models.Model):
     patient_code = models.CharField(max_length=40, blank=True)
     action = models.CharField(max_length=10, choices=ACTIONS)
     what = models.CharField(max_length=200, help_text="the page or endpoint, e.g. 'progress' or 'trial 12'")
+
+    objects = ClinicScopedQuerySet.as_manager()
 
     class Meta:
         ordering = ["-at"]

@@ -19,9 +19,7 @@ from django.core.files import File
 from django.core.files.uploadedfile import UploadedFile
 from django.db import transaction
 
-from estimation import InputError
-from estimation.bundle import Trial as BundleTrial
-from estimation.bundle import extract_bundle, validate_bundle
+from estimation import InputError, TrialSpec, extract_bundle, validate_bundle
 from patients.models import Machine
 
 from .models import Session, Trial, TrialFile
@@ -103,7 +101,7 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _kind(name: str, parsed: BundleTrial) -> str:
+def _kind(name: str, parsed: TrialSpec) -> str:
     if name == "trial.json":
         return "trial_json"
     for kind, attribute in (

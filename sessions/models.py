@@ -2,19 +2,27 @@
 
 from __future__ import annotations
 
+from django.core.validators import MinValueValidator
 from django.db import models
 from django.utils import timezone
 
-from patients.models import Machine, Patient
+from patients.models import ClinicScopedQuerySet, Machine, Patient
 
 
 class Session(models.Model):
+    CLINIC_PATH = "patient__clinic"
+
     patient = models.ForeignKey(Patient, on_delete=models.CASCADE, related_name="sessions")
     date = models.DateField()
-    week = models.PositiveIntegerField(help_text="1-based week of the programme")
+    week = models.PositiveIntegerField(
+        help_text="1-based week of the programme",
+        validators=[MinValueValidator(1, "weeks of the programme count from 1")],
+    )
     body_mass_kg = models.FloatField(null=True, blank=True)
     notes = models.TextField(blank=True)
     created = models.DateTimeField(auto_now_add=True)
+
+    objects = ClinicScopedQuerySet.as_manager()
 
     class Meta:
         ordering = ["patient", "week", "date"]
@@ -27,6 +35,7 @@ class Trial(models.Model):
     UPLOADED, QUEUED, RUNNING, DONE, FAILED = "uploaded", "queued", "running", "done", "failed"
     STATUSES = [(s, s) for s in (UPLOADED, QUEUED, RUNNING, DONE, FAILED)]
     LEGS = [("left", "Left"), ("right", "Right")]
+    CLINIC_PATH = "session__patient__clinic"
 
     session = models.ForeignKey(Session, on_delete=models.CASCADE, related_name="trials")
     leg = models.CharField(max_length=5, choices=LEGS)
@@ -43,6 +52,8 @@ class Trial(models.Model):
     calibration_sha256 = models.CharField(max_length=64, blank=True)
     #: The last successful run: a re-run replaces it only when it succeeds.
     current_run = models.ForeignKey("EstimationRun", on_delete=models.SET_NULL, null=True, blank=True, related_name="+")
+
+    objects = ClinicScopedQuerySet.as_manager()
 
     class Meta:
         ordering = ["session", "id"]

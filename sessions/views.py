@@ -1,29 +1,26 @@
-"""Pages: a trial's detail with live status, the cohort dashboard and the upload page."""
+"""Pages: a trial's detail with live status, the upload page and the session form."""
 
 from __future__ import annotations
 
 from django import forms
 from django.contrib.auth.decorators import login_required
-from django.http import FileResponse, Http404, HttpResponse
+from django.http import FileResponse, Http404
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
 from estimation import InputError
-from patients.models import AuditEvent, Patient, clinic_ids
+from patients.models import AuditEvent, Patient
 
-from .api.renderers import CSVRenderer
 from .bundles import SINGLE_FILES, accept_upload
-from .charts import cohort_figure, geometry_figure, series_figure, to_json
+from .charts import geometry_figure, series_figure, to_json
+from .exports import csv_response
 from .models import Session, Trial, TrialFile
-from .progress import cached_cohort_summary
 from .tasks import enqueue
 
 
 def _trial(request, pk: int) -> Trial:
     return get_object_or_404(
-        Trial.objects.select_related("session__patient__clinic", "current_run"),
-        pk=pk,
-        session__patient__clinic__in=clinic_ids(request.user),
+        Trial.objects.for_user(request.user).select_related("session__patient__clinic", "current_run"), pk=pk
     )
 
 
@@ -50,13 +47,6 @@ def trial_detail(request, pk: int):
         "overlays": trial.files.filter(kind=TrialFile.OVERLAY).order_by("name"),
     }
     return render(request, "sessions/trial.html", context)
-
-
-def csv_response(filename: str, rows: list[dict]) -> HttpResponse:
-    """A CSV download of flat rows (the same writer as the API's ``?format=csv``)."""
-    response = HttpResponse(CSVRenderer().render(rows), content_type="text/csv; charset=utf-8")
-    response["Content-Disposition"] = f'attachment; filename="{filename}"'
-    return response
 
 
 @login_required
@@ -91,18 +81,6 @@ def trial_rerun(request, pk: int):
     return redirect("page-trial", pk=trial.pk)
 
 
-@login_required
-def cohort(request):
-    summary = cached_cohort_summary(clinic_ids(request.user))
-    charts = {
-        "chart-reps": to_json(cohort_figure(summary["trends"], "reps_normalized", "Repetitions, normalised (mean)")),
-        "chart-force": to_json(
-            cohort_figure(summary["trends"], "peak_force_normalized", "Peak force, normalised (mean)")
-        ),
-    }
-    return render(request, "sessions/cohort.html", {"summary": summary, "charts": charts})
-
-
 class UploadForm(forms.Form):
     patient = forms.ModelChoiceField(queryset=Patient.objects.none())
     week = forms.IntegerField(min_value=1, help_text="1-based week of the programme")
@@ -112,7 +90,7 @@ class UploadForm(forms.Form):
 
     def __init__(self, *args, user=None, **kwargs):
         super().__init__(*args, **kwargs)
-        self.fields["patient"].queryset = Patient.objects.filter(clinic__in=clinic_ids(user))
+        self.fields["patient"].queryset = Patient.objects.for_user(user)
         for name in SINGLE_FILES:
             self.fields[name] = forms.FileField(required=False, label=name.replace("_", " "))
 
@@ -154,16 +132,10 @@ class SessionForm(forms.ModelForm):
         fields = ["date", "week", "body_mass_kg", "notes"]
         widgets = {"date": forms.DateInput(attrs={"type": "date"})}
 
-    def clean_week(self):
-        week = self.cleaned_data["week"]
-        if week < 1:
-            raise forms.ValidationError("weeks of the programme count from 1")
-        return week
-
 
 @login_required
 def session_edit(request, patient_pk: int, pk: int | None = None):
-    patient = get_object_or_404(Patient, pk=patient_pk, clinic__in=clinic_ids(request.user))
+    patient = get_object_or_404(Patient.objects.for_user(request.user), pk=patient_pk)
     session = get_object_or_404(Session, pk=pk, patient=patient) if pk is not None else None
     form = SessionForm(request.POST or None, instance=session)
     if request.method == "POST" and form.is_valid():

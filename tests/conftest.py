@@ -12,8 +12,8 @@ import pytest
 from django.contrib.auth import get_user_model
 from rest_framework.test import APIClient
 
-from estimation.calibration import Camera
-from estimation.synth import CohortSpec, generate_cohort
+from estimation.io.calibration import Camera
+from estimation.tools.synth import CohortSpec, generate_cohort
 from patients.models import Clinic, Machine, Membership, Patient
 from sessions.models import Session
 

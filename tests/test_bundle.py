@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from estimation import InputError, load_bundle, run_trial
-from estimation.calibration import camera_to_toml_table, read_camera_toml, read_zed_conf, write_zed_conf
-from estimation.tables import JOINTS, read_keypoints_csv, read_openpose_frames, read_time_series
+from estimation.io.calibration import camera_to_toml_table, read_camera_toml, read_zed_conf, write_zed_conf
+from estimation.io.tables import JOINTS, read_keypoints_csv, read_openpose_frames, read_time_series
 from tests.conftest import make_rig
 
 

@@ -7,9 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from estimation import run_trial
-from estimation.cohort import run_cohort
-from estimation.synth import CohortSpec, generate_cohort
+from estimation import run_cohort, run_trial
+from estimation.tools.synth import CohortSpec, generate_cohort
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from estimation.calibration import Camera
 from estimation.displacement import RailFit, merge_rail_fits, plane_displacement, rail_displacement
 from estimation.geometry import (
     project_points,
@@ -18,6 +17,7 @@ from estimation.geometry import (
     triangulate_dlt,
     undistort_points,
 )
+from estimation.io.calibration import Camera
 from tests.conftest import make_rig
 
 

@@ -11,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimation import InputError, run_trial
-from estimation.bundle import Trial, TrialData
+from estimation import InputError, TrialData, TrialSpec, run_trial
 from estimation.geometry import project_points
-from estimation.pipeline import _knee_angles
-from estimation.tables import JOINT_INDEX, JOINTS, Keypoints
+from estimation.io.tables import JOINT_INDEX, JOINTS, Keypoints
+from estimation.kinematics import knee_angles
 from tests.conftest import make_rig
 
 TRUTH_KEYS = ("displacement", "force", "reps", "peak_force_n", "clock_offset_s", "accuracy", "quality")
@@ -122,8 +121,8 @@ def test_knee_angle_reads_beyond_180_degrees_when_the_knee_bends_backwards() -> 
             arr[:, JOINT_INDEX[name], :2] = project_points(cam, points)
             arr[:, JOINT_INDEX[name], 2] = 0.9
         views[cam.name] = arr
-    data = TrialData(Trial(leg="left"), cams, Keypoints(np.arange(n) / 8.0, views), None, None)
-    angles = _knee_angles(data)
+    data = TrialData(TrialSpec(leg="left"), cams, Keypoints(np.arange(n) / 8.0, views), None, None)
+    angles = knee_angles(data)
     # Flexed: 2 * atan(0.4 / 0.4) = 90 degrees; past straight: 360 - 2 * (90 - atan(0.03 / 0.4)).
     np.testing.assert_allclose(angles[:12], 90.0, atol=0.5)  # lens distortion, undone to ~1e-3 px
     np.testing.assert_allclose(angles[12:], 180.0 + 2 * np.degrees(np.arctan(0.03 / 0.4)), atol=0.5)

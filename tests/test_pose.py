@@ -19,11 +19,11 @@ import pytest
 from onnx import TensorProto, helper
 
 from estimation import InputError
-from estimation.bench_pose import held_out_errors, read_qca
-from estimation.bundle import video_bundle_keypoints
-from estimation.calibration import camera_to_toml_table
+from estimation.io import video_bundle_keypoints
+from estimation.io.calibration import camera_to_toml_table
+from estimation.io.tables import JOINT_INDEX, JOINTS
 from estimation.pose import BlazePose, ModelStore, Roi, TopDownConfig, TopDownOnnx, default_model_dir
-from estimation.tables import JOINT_INDEX, JOINTS
+from estimation.tools.bench_pose import held_out_errors, read_qca
 from sessions.bundles import import_path
 from sessions.models import Trial
 from sessions.tasks import process_trial

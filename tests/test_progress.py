@@ -136,7 +136,7 @@ def test_the_summary_takes_the_same_few_queries_for_any_clinic_size(
             _trial(patient, week, "left", 0.5, (10, 11), (900.0, 910.0))
     owner = clinic_world["client"](clinic_world["owner"])
     # Cold: the caller's clinics, the cache key (count, latest change), the accuracy means, the leg pairs, the trends.
-    with django_assert_num_queries(5):
+    with django_assert_num_queries(4):  # the caller's clinics, the cache key, the summaries, the involved legs
         assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
     with django_assert_num_queries(2):  # warm: the caller's clinics and the cache key
         assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients

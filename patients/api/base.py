@@ -1,20 +1,22 @@
-"""The one base class of every API view: querysets scoped to the caller's clinics.
+"""The base classes of every API view and serializer: querysets scoped to the caller's clinics.
 
 Another clinic's object is simply not in the queryset, so it answers 404, never 403:
-existence is not disclosed.
+existence is not disclosed. Serializers run the model's own ``clean()``, the one place
+each rule of a record is written.
 """
 
 from __future__ import annotations
 
-from rest_framework import mixins, viewsets
+import copy
+
+from django.core.exceptions import ValidationError as DjangoValidationError
+from rest_framework import mixins, serializers, viewsets
 from rest_framework.response import Response
 
-from patients.models import AuditEvent, clinic_ids
+from patients.models import AuditEvent, Clinic, clinic_ids
 
 
 class ClinicScopedViewSet(viewsets.GenericViewSet):
-    #: Lookup from the model to its clinic, e.g. ``"session__patient__clinic"``.
-    clinic_field = "clinic"
     #: Attribute path from an object to its patient for the audit log (``None``: not patient data).
     patient_path: str | None = None
 
@@ -28,7 +30,7 @@ class ClinicScopedViewSet(viewsets.GenericViewSet):
         AuditEvent.record(self.request.user, patient, action, what or f"{self.basename} {obj.pk}")
 
     def get_queryset(self):
-        return super().get_queryset().filter(**{f"{self.clinic_field}__in": clinic_ids(self.request.user)})
+        return super().get_queryset().for_user(self.request.user)
 
 
 class AuditedMixin:
@@ -60,3 +62,35 @@ class ClinicScopedModelViewSet(
     """List, read, create, PATCH and delete (no PUT: clients send only what changes)."""
 
     http_method_names = ["get", "post", "patch", "delete", "head", "options"]
+
+
+class ScopedRelatedField(serializers.PrimaryKeyRelatedField):
+    """A related object of the caller's clinics; any other id reads as not existing."""
+
+    def __init__(self, model, **kwargs):
+        self.model = model
+        super().__init__(**kwargs)
+
+    def get_queryset(self):
+        return self.model.objects.for_user(self.context["request"].user)
+
+
+class ClinicScopedModelSerializer(serializers.ModelSerializer):
+    """Fills ``clinic`` with the caller's only clinic on create, then runs the model's ``clean()``."""
+
+    def validate(self, attrs):
+        attrs = super().validate(attrs)
+        fields = {f.name for f in self.Meta.model._meta.fields}
+        if "clinic" in fields and "clinic" not in attrs and self.instance is None:
+            ids = clinic_ids(self.context["request"].user)
+            if len(ids) != 1:
+                raise serializers.ValidationError({"clinic": "required: you belong to several clinics"})
+            attrs["clinic"] = Clinic.objects.get(pk=ids[0])
+        probe = copy.copy(self.instance) if self.instance is not None else self.Meta.model()
+        for name, value in attrs.items():
+            setattr(probe, name, value)
+        try:
+            probe.clean()
+        except DjangoValidationError as exc:
+            raise serializers.ValidationError(exc.message_dict if hasattr(exc, "error_dict") else exc.messages) from exc
+        return attrs

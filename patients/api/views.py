@@ -1,23 +1,15 @@
 from __future__ import annotations
 
-from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework import mixins, serializers, viewsets
-from rest_framework.decorators import action
-from rest_framework.exceptions import ValidationError
-from rest_framework.renderers import BrowsableAPIRenderer, JSONRenderer
-from rest_framework.response import Response
 
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.api.serializers import ClinicSerializer, MachineSerializer, PatientSerializer
 from patients.models import AuditEvent, Clinic, Machine, Membership, Patient
-from sessions.api.renderers import CSVRenderer, progress_rows
-from sessions.progress import patient_progress
 
 
 class ClinicViewSet(mixins.ListModelMixin, mixins.RetrieveModelMixin, ClinicScopedViewSet):
     queryset = Clinic.objects.all()
     serializer_class = ClinicSerializer
-    clinic_field = "pk"
 
 
 class MachineViewSet(
@@ -34,29 +26,12 @@ class MachineViewSet(
 
 
 class PatientViewSet(ClinicScopedModelViewSet):
+    """Patients; their progress document is served by ``sessions`` (``/patients/{id}/progress/``)."""
+
     queryset = Patient.objects.select_related("clinic")
     serializer_class = PatientSerializer
     filterset_fields = ["clinic", "group", "involved_leg"]
     patient_path = ""
-
-    @extend_schema(parameters=[OpenApiParameter("load", float), OpenApiParameter("leg", str)], responses={200: dict})
-    @action(detail=True, methods=["get"], renderer_classes=[JSONRenderer, BrowsableAPIRenderer, CSVRenderer])
-    def progress(self, request, pk=None):
-        """The patient's weekly series at one load and leg (default 0.5 and the involved leg); ``?format=csv``."""
-        patient = self.get_object()
-        try:
-            load = float(request.query_params.get("load", 0.5))
-        except ValueError:
-            raise ValidationError({"load": "must be a number such as 0.3 or 0.5"}) from None
-        leg = request.query_params.get("leg")
-        if leg not in (None, "left", "right"):
-            raise ValidationError({"leg": "must be left or right"})
-        document = patient_progress(patient, load=load, leg=leg)
-        csv_export = request.accepted_renderer.format == "csv"
-        self.audit(patient, AuditEvent.EXPORT if csv_export else AuditEvent.VIEW, "progress")
-        if csv_export:
-            return Response(progress_rows(document))
-        return Response(document)
 
 
 class AuditEventSerializer(serializers.ModelSerializer):

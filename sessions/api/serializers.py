@@ -2,34 +2,18 @@ from __future__ import annotations
 
 from rest_framework import serializers
 
-from patients.models import Machine, Patient, clinic_ids
+from patients.api.base import ClinicScopedModelSerializer, ScopedRelatedField
+from patients.models import Machine, Patient
 from sessions.bundles import SINGLE_FILES
 from sessions.models import Session, Trial
 
 
-class _Scoped(serializers.PrimaryKeyRelatedField):
-    """A related object of the caller's clinics; any other id reads as not existing."""
-
-    def __init__(self, model, clinic_field: str, **kwargs):
-        self.model, self.clinic_field = model, clinic_field
-        super().__init__(**kwargs)
-
-    def get_queryset(self):
-        user = self.context["request"].user
-        return self.model.objects.filter(**{f"{self.clinic_field}__in": clinic_ids(user)})
-
-
-class SessionSerializer(serializers.ModelSerializer):
-    patient = _Scoped(Patient, "clinic")
+class SessionSerializer(ClinicScopedModelSerializer):
+    patient = ScopedRelatedField(Patient)
 
     class Meta:
         model = Session
         fields = ["id", "patient", "date", "week", "body_mass_kg", "notes"]
-
-    def validate_week(self, value: int) -> int:
-        if value < 1:
-            raise serializers.ValidationError("weeks count from 1")
-        return value
 
 
 TRIAL_FIELDS = [
@@ -50,8 +34,8 @@ TRIAL_FIELDS = [
 
 
 class TrialSerializer(serializers.ModelSerializer):
-    session = _Scoped(Session, "patient__clinic")
-    machine = _Scoped(Machine, "clinic", required=False, allow_null=True)
+    session = ScopedRelatedField(Session)
+    machine = ScopedRelatedField(Machine, required=False, allow_null=True)
 
     class Meta:
         model = Trial
@@ -63,8 +47,8 @@ class TrialSerializer(serializers.ModelSerializer):
 class TrialUploadSerializer(serializers.Serializer):
     """POST /trials/: a session and a bundle zip, or trial.json and the single files it names."""
 
-    session = _Scoped(Session, "patient__clinic")
-    machine = _Scoped(Machine, "clinic", required=False, allow_null=True)
+    session = ScopedRelatedField(Session)
+    machine = ScopedRelatedField(Machine, required=False, allow_null=True)
     bundle = serializers.FileField(required=False)
     trial_json = serializers.FileField(required=False)
 

@@ -11,19 +11,42 @@ from rest_framework.views import APIView
 
 from estimation import InputError
 from patients.api.base import AuditedMixin, ClinicScopedModelViewSet, ClinicScopedViewSet
-from patients.models import AuditEvent, clinic_ids
-from sessions.api.renderers import CSVRenderer, cohort_rows
+from patients.models import AuditEvent, Patient, clinic_ids
+from sessions.api.renderers import CSVRenderer, cohort_rows, progress_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.models import Session, Trial
-from sessions.progress import cached_cohort_summary
+from sessions.progress import cached_cohort_summary, patient_progress
 from sessions.tasks import enqueue
+
+
+class PatientProgressViewSet(ClinicScopedViewSet):
+    """``GET /patients/{id}/progress/``: the patient's weekly series at one load and leg; ``?format=csv``."""
+
+    queryset = Patient.objects.all()
+    patient_path = ""
+    renderer_classes = [JSONRenderer, BrowsableAPIRenderer, CSVRenderer]
+
+    @extend_schema(parameters=[OpenApiParameter("load", float), OpenApiParameter("leg", str)], responses={200: dict})
+    def retrieve(self, request, pk=None):
+        """Default load 0.5 and the involved leg."""
+        patient = self.get_object()
+        try:
+            load = float(request.query_params.get("load", 0.5))
+        except ValueError:
+            raise ValidationError({"load": "must be a number such as 0.3 or 0.5"}) from None
+        leg = request.query_params.get("leg")
+        if leg not in (None, "left", "right"):
+            raise ValidationError({"leg": "must be left or right"})
+        document = patient_progress(patient, load=load, leg=leg)
+        csv_export = request.accepted_renderer.format == "csv"
+        self.audit(patient, AuditEvent.EXPORT if csv_export else AuditEvent.VIEW, "progress")
+        return Response(progress_rows(document) if csv_export else document)
 
 
 class SessionViewSet(ClinicScopedModelViewSet):
     queryset = Session.objects.select_related("patient")
     serializer_class = SessionSerializer
-    clinic_field = "patient__clinic"
     filterset_fields = ["patient", "week"]
     patient_path = "patient"
 
@@ -51,7 +74,6 @@ class TrialViewSet(
 ):
     queryset = Trial.objects.select_related("session")
     serializer_class = TrialSerializer
-    clinic_field = "session__patient__clinic"
     filterset_class = TrialFilter
     patient_path = "session.patient"
     http_method_names = ["get", "post", "delete", "head", "options"]

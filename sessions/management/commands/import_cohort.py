@@ -5,8 +5,7 @@ from pathlib import Path
 from django.core.management.base import BaseCommand, CommandError
 from django.db import transaction
 
-from estimation import InputError
-from estimation.cohort import read_cohort
+from estimation import InputError, read_cohort
 from patients.models import Clinic, Machine, Patient
 from sessions.bundles import import_path
 from sessions.models import Session

@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import Camera, write_zed_conf
-from .force import FRICTION_VELOCITY_MPS, G
-from .geometry import project_points
-from .machine import Machine
-from .tables import JOINTS
+from ..force import FRICTION_VELOCITY_MPS, G
+from ..geometry import project_points
+from ..io import JOINTS, Camera, write_csv, write_keypoints_csv
+from ..io.calibration import write_zed_conf
+from ..machine import Machine
 
 DURATION_S = 35.0
 ENCODER_HZ = 55.0
@@ -322,26 +322,6 @@ def _observe(
     return out
 
 
-def _write_csv(path: Path, header: str, columns: list[np.ndarray], fmt: list[str]) -> None:
-    lines = [header]
-    rows = zip(*columns, strict=False)
-    template = ",".join(fmt)
-    lines += [template % row for row in rows]
-    path.write_text("\n".join(lines) + "\n")
-
-
-def _write_keypoints(path: Path, times: np.ndarray, views: dict[str, np.ndarray]) -> None:
-    lines = ["time_s,view,joint,x_px,y_px,confidence"]
-    for k, t in enumerate(times):
-        for view, arr in views.items():
-            for j, name in enumerate(JOINTS):
-                x, y, c = arr[k, j]
-                if math.isnan(x):
-                    continue
-                lines.append(f"{t:.3f},{view},{name},{x:.2f},{y:.2f},{c:.3f}")
-    path.write_text("\n".join(lines) + "\n")
-
-
 def generate_trial(
     out: Path,
     rng: np.random.Generator,
@@ -414,9 +394,9 @@ def generate_trial(
     body_sway = np.convolve(rng.normal(0, 1.0, fp_t.size), np.ones(40) / math.sqrt(40), mode="same") * 4.0
     fp_f = np.interp(fp_t, plan.time_s, force) + rng.normal(0, 3.0, fp_t.size) + body_sway
 
-    _write_keypoints(out / "keypoints.csv", times, views)
-    _write_csv(out / "encoder.csv", "time_s,counts", [enc_t + offset, counts], ["%.4f", "%d"])
-    _write_csv(out / "force_plate.csv", "time_s,force_n", [fp_t + offset, fp_f], ["%.4f", "%.2f"])
+    write_keypoints_csv(out / "keypoints.csv", times, views, time_format="%.3f")
+    write_csv(out / "encoder.csv", ("time_s", "counts"), [enc_t + offset, counts], ["%.4f", "%d"])
+    write_csv(out / "force_plate.csv", ("time_s", "force_n"), [fp_t + offset, fp_f], ["%.4f", "%.2f"])
     (out / "calibration.conf").write_text(write_zed_conf(*cameras))
     trial = {
         "format": "aclpress-trial/1",

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .bundle import load_bundle
-from .cohort import read_cohort, run_cohort
-from .pipeline import build_result, estimate_kinematics
+from .. import build_result, estimate_kinematics, load_bundle, run_cohort
+from ..io import read_cohort
 from .synth import CohortSpec, generate_cohort
 
 PUBLISHED = {

@@ -20,11 +20,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .calibration import Camera
-from .geometry import project_points, triangulate_dlt, undistort_points
-from .pose import BlazePose, ModelStore
-from .tables import JOINT_INDEX
-from .video import video_keypoints
+from ..geometry import project_points, triangulate_dlt, undistort_points
+from ..io import JOINT_INDEX, Camera
+from ..pose import BlazePose, ModelStore, video_keypoints
 
 SIZE = (1280, 720)
 

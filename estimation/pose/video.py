@@ -16,10 +16,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .calibration import Camera
-from .errors import InputError
-from .pose import ModelStore, make_estimator
-from .tables import JOINTS, Keypoints
+from ..errors import InputError
+from ..io.calibration import Camera
+from ..io.tables import JOINTS, Keypoints
+from .models import ModelStore
+from .topdown import make_estimator
 
 
 def _frames(path: Path, name: str) -> tuple[cv2.VideoCapture, int, float, tuple[int, int]]:
@@ -168,15 +169,3 @@ def write_overlay(image: np.ndarray, joints: np.ndarray, path: Path, *, width: i
             cv2.circle(canvas, tuple(int(v) for v in joints[j, :2] * scale), 4, colour, -1, cv2.LINE_AA)
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), canvas)
-
-
-def write_keypoints_csv(keypoints: Keypoints, path: Path) -> None:
-    """The contract's ``keypoints.csv`` (missing detections are left out)."""
-    lines = ["time_s,view,joint,x_px,y_px,confidence"]
-    for k, t in enumerate(keypoints.times):
-        for view, array in keypoints.views.items():
-            for j, joint in enumerate(JOINTS):
-                x, y, c = array[k, j]
-                if np.isfinite(x):
-                    lines.append(f"{t:.4f},{view},{joint},{x:.2f},{y:.2f},{c:.3f}")
-    Path(path).write_text("\n".join(lines) + "\n")

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 ZED_RESOLUTIONS: dict[str, tuple[int, int]] = {
     "2K": (2208, 1242),

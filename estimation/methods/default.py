@@ -1,0 +1,79 @@
+"""The project's method: robust rail-line track, robust GCV P-spline, complete machine model, prominence count.
+
+Each hip is fitted on its own rail line in image space (:func:`~estimation.displacement.rail_displacement`),
+the fits merged by their information, smoothed by :func:`~estimation.smoothing.spline_track`; force is
+:func:`~estimation.force.machine_force` (eq. 3 completed with the stack's inertia, friction and the
+moving share of the body); repetitions are peaks of enough prominence. ``docs/methods.md`` gives what
+each step buys.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..displacement import merge_rail_fits, rail_displacement
+from ..force import machine_force
+from ..geometry import undistort_points
+from ..io import TrialData
+from ..kinematics import MIN_FRAMES, TrackEstimate, joint_pixels, point_cloud, too_few_frames, usable_views
+from ..machine import Machine
+from ..repetitions import count_repetitions
+from ..smoothing import Track, spline_track
+from .base import Method
+
+#: Prominence a peak needs to count as a repetition (fraction of the set's 5-95 % range): a
+#: catch-and-push of a few centimetres is not a repetition, an incomplete one (half the range
+#: or more) is. 0.25 counted every trial of the seed-1, seed-7 and seed-2018 small cohorts
+#: right; 0.33 and 0.45 each missed one to three.
+MIN_PROMINENCE_FRACTION = 0.25
+#: ... and at least this much sled travel (m): jitter of a motionless sled is no repetition.
+MIN_PROMINENCE_M = 0.05
+
+
+class DefaultMethod(Method):
+    name = "default"
+    fits_machine = True
+
+    def track(self, data: TrialData, window: tuple[float, float]) -> TrackEstimate:
+        """Rail-line fit per keypoint (each hip on its own for ``hip_mid``), merged, then the P-spline.
+
+        Fitting each hip on its own instead of their midpoint keeps the frames where one hip is
+        missed and weights the far, noisier hip less (3.8 % instead of 4.0 % displacement NRMSE,
+        6.6 % instead of 6.9 % force NRMSE on 30 trials of the seed-2018 small cohort).
+        """
+        cameras = data.cameras
+        joints = ("hip_left", "hip_right") if data.trial.joint == "hip_mid" else (data.trial.joint,)
+        fits, best = [], 0
+        for joint in joints:
+            pixels, conf = joint_pixels(data, joint)
+            count = int(np.sum(usable_views(pixels, conf).sum(axis=0) >= 2))
+            best = max(best, count)
+            if count >= MIN_FRAMES:
+                normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
+                fits.append(rail_displacement(cameras, normalised, conf))
+        if not fits:
+            raise too_few_frames(data, best)
+        position, information = merge_rail_fits(fits)
+        times = data.keypoints.times
+        track = spline_track(times, position, information, window=window, zero_at=float(times[0]))
+        inlier_res = np.concatenate([f.residual_px[f.inliers] for f in fits])
+        rms = float(np.sqrt(np.mean(inlier_res**2))) if inlier_res.size else None
+        geometry = {
+            "points_m": point_cloud(fits[0].points),
+            "line": {"origin_m": fits[0].origin.round(4).tolist(), "direction": fits[0].direction.round(6).tolist()},
+        }
+        return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry)
+
+    def force(self, track: Track, *, machine: Machine, patient_mass_kg: float, weight_mass_kg: float) -> np.ndarray:
+        return machine_force(
+            track.acceleration_mps2,
+            track.velocity_mps,
+            machine=machine,
+            patient_mass_kg=patient_mass_kg,
+            weight_mass_kg=weight_mass_kg,
+        )
+
+    def count(self, displacement: np.ndarray) -> int:
+        return count_repetitions(
+            displacement, min_prominence_fraction=MIN_PROMINENCE_FRACTION, min_prominence_m=MIN_PROMINENCE_M
+        )

@@ -1,0 +1,202 @@
+"""The result document of one trial (``docs/formats.md``): the estimate, and its score where sensors exist.
+
+A trial's own encoder and force plate are read here only, after its estimate is made:
+they score it and never enter it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .io import TrialData
+from .kinematics import Kinematics
+from .machine import Machine
+from .methods import get_method
+from .repetitions import repetition_table
+from .scoring import count_error, encoder_displacement, estimate_clock_offset, nrmse, rmse, sample_at
+from .smoothing import Track
+
+RESULT_FORMAT = "aclpress-result/1"
+#: Knee angle at full extension beyond which a repetition is flagged: any extension past straight.
+#: On the seed-2018 cohort, normal trials peak at 157-165 degrees and hyper-extended ones at 183-187.
+HYPEREXTENSION_DEG = 180.0
+
+
+@dataclass(frozen=True)
+class Measured:
+    """The instrumented machine's sensors on the kinematics' grid (``nan`` where a sensor does not reach)."""
+
+    clock_offset_s: float
+    displacement_m: np.ndarray | None
+    force_n: np.ndarray | None
+    peak_force_n: float | None
+
+
+def estimate_force(kin: Kinematics, data: TrialData, *, machine: Machine | None = None) -> np.ndarray | None:
+    """Foot-plate force on the kinematics' grid by the kinematics' method; ``None`` without both masses."""
+    trial = data.trial
+    if trial.patient_mass_kg is None or trial.weight_mass_kg is None:
+        return None
+    return get_method(kin.method).force(
+        kin.track,
+        machine=machine or trial.machine,
+        patient_mass_kg=trial.patient_mass_kg,
+        weight_mass_kg=trial.weight_mass_kg,
+    )
+
+
+def measure(kin: Kinematics, data: TrialData) -> Measured | None:
+    """Encoder and force plate resampled to the estimate's grid, clocks aligned if trial.json asks."""
+    if data.encoder is None and data.force_plate is None:
+        return None
+    grid = kin.track.time_s
+    offset = 0.0
+    displacement = force = peak = None
+    if data.encoder is not None:
+        enc_t, counts = data.encoder
+        enc_x = encoder_displacement(counts, data.trial.machine)
+        if data.trial.align_clocks:
+            offset = estimate_clock_offset(grid, kin.track.displacement_m, enc_t, enc_x)
+        displacement = sample_at(enc_t, enc_x, grid, offset_s=offset)
+    if data.force_plate is not None:
+        fp_t, fp_f = data.force_plate
+        force = sample_at(fp_t, fp_f, grid, offset_s=offset)
+        inside = (fp_t >= grid[0] + offset) & (fp_t <= grid[-1] + offset)
+        peak = float(np.max(fp_f[inside])) if inside.any() else None
+    return Measured(offset, displacement, force, peak)
+
+
+def _series(values: np.ndarray | None, digits: int) -> list[float | None] | None:
+    """Rounded values, ``None`` for non-finite ones."""
+    if values is None:
+        return None
+    rounded = np.round(np.asarray(values, dtype=float), digits)
+    return [v if math.isfinite(v) else None for v in rounded.tolist()]
+
+
+def _json_safe(value: Any) -> Any:
+    """A copy in which non-finite floats are ``None``."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _repetitions(
+    track: Track, force: np.ndarray | None, machine: Machine, frame_times: np.ndarray, angles: np.ndarray | None
+) -> list[dict[str, Any]]:
+    reps = repetition_table(
+        track.time_s,
+        track.smoothed_m,
+        track.velocity_mps,
+        force_n=force,
+        force_to_rail=math.cos(machine.alpha + machine.beta),
+    )
+    out = []
+    for rep in reps:
+        if angles is not None:
+            in_rep = (track.time_s >= rep.start_s) & (track.time_s <= rep.end_s)
+            peak_time = track.time_s[in_rep][np.argmax(track.smoothed_m[in_rep])]
+            near = (np.abs(frame_times - peak_time) <= 0.3) & np.isfinite(angles)
+            if near.any():
+                # The second largest angle near full extension: two frames must agree, so one
+                # mis-detected knee does not flag (seed-2018 cohort: 16 of 20 hyper-extended
+                # trials flagged, none of 485 others; the median found 12, the maximum gave 39 false flags).
+                rep.knee_angle_deg = float(np.sort(angles[near])[-2] if near.sum() > 1 else angles[near][0])
+                if rep.knee_angle_deg > HYPEREXTENSION_DEG:
+                    rep.flags.append("hyperextension")
+        out.append(rep.to_dict())
+    return out
+
+
+def _measured_repetitions(
+    track: Track, measured: Measured | None, machine: Machine, frame_times: np.ndarray
+) -> list[dict[str, Any]] | None:
+    """The per-repetition table of the encoder's own track (with the plate's force), where both cover the window."""
+    if measured is None or measured.displacement_m is None or not np.all(np.isfinite(measured.displacement_m)):
+        return None
+    x = measured.displacement_m
+    meas_track = Track(track.time_s, x, x, np.gradient(x, track.time_s), track.time_s * 0)
+    force = measured.force_n
+    force = force if force is not None and np.all(np.isfinite(force)) else None
+    return _repetitions(meas_track, force, machine, frame_times, None)
+
+
+def _accuracy(kin: Kinematics, force, meas_x, meas_f, reps_est, reps_meas) -> dict[str, float | None]:
+    x = kin.track.displacement_m
+    with_force = force is not None and meas_f is not None
+    return {
+        "displacement_rmse_m": rmse(x, meas_x) if meas_x is not None else None,
+        "displacement_nrmse": nrmse(x, meas_x) if meas_x is not None else None,
+        "force_rmse_n": rmse(force, meas_f) if with_force else None,
+        "force_nrmse": nrmse(force, meas_f) if with_force else None,
+        "reps_error": count_error(reps_est, reps_meas),
+    }
+
+
+def build_result(
+    data: TrialData, kin: Kinematics, *, machine: Machine | None = None, measured: Measured | None = None
+) -> dict[str, Any]:
+    """The result document of ``docs/formats.md`` for one trial.
+
+    ``measured`` is :func:`measure`'s output when the caller already has it (the cohort
+    run needs it for the machine fit first); it is computed here otherwise.
+    """
+    machine = machine or data.trial.machine
+    method = get_method(kin.method)
+    track = kin.track
+    force = estimate_force(kin, data, machine=machine)
+    measured = measured if measured is not None else measure(kin, data)
+    meas_x = measured.displacement_m if measured is not None else None
+    meas_f = measured.force_n if measured is not None else None
+    reps_est = method.count(track.smoothed_m)
+    reps_meas = method.count(meas_x[np.isfinite(meas_x)]) if meas_x is not None else None
+    result = {
+        "format": RESULT_FORMAT,
+        "pipeline_version": __version__,
+        "method": kin.method,
+        "displacement": {
+            "time_s": _series(track.time_s, 4),
+            "estimated_m": _series(track.displacement_m, 5),
+            "measured_m": _series(meas_x, 5),
+        },
+        "force": {
+            "time_s": _series(track.time_s, 4),
+            "estimated_n": _series(force, 2),
+            "measured_n": _series(meas_f, 2),
+        },
+        "reps": {"estimated": reps_est, "measured": reps_meas},
+        "peak_force_n": {
+            "estimated": float(np.max(force)) if force is not None else None,
+            "measured": measured.peak_force_n if measured else None,
+        },
+        "clock_offset_s": measured.clock_offset_s if measured else None,
+        "accuracy": _accuracy(kin, force, meas_x, meas_f, reps_est, reps_meas),
+        "quality": {
+            "frames": kin.frames,
+            "frames_used": kin.frames_used,
+            "reprojection_rmse_px": kin.reprojection_rmse_px,
+        },
+        "repetitions": _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg),
+        "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
+        "geometry": kin.geometry,
+        "trial": {
+            "patient_id": data.trial.patient_id,
+            "week": data.trial.week,
+            "leg": data.trial.leg,
+            "load_fraction_bw": data.trial.load_fraction_bw,
+        },
+        "machine": machine.to_dict(),
+    }
+    # The series (``_series``) and the geometry (finite points, rounded) are JSON-safe as written:
+    # walking their thousands of values again cost 4 ms a trial.
+    written_safe = ("displacement", "force", "geometry")
+    return {key: value if key in written_safe else _json_safe(value) for key, value in result.items()}

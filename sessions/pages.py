@@ -1,0 +1,103 @@
+"""The pages that chart: the patient list with its processing state, a patient's progress, the cohort."""
+
+from __future__ import annotations
+
+from django.contrib.auth.decorators import login_required
+from django.db.models import Count, Max, Q
+from django.shortcuts import get_object_or_404, render
+
+from patients.models import AuditEvent, Machine, Patient, clinic_ids
+
+from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
+from .exports import csv_response
+from .models import Trial
+from .progress import cached_cohort_summary, patient_progress
+
+
+@login_required
+def patient_list(request):
+    patients = Patient.objects.for_user(request.user).annotate(
+        last_session=Max("sessions__date"),
+        pending=Count("sessions__trials", filter=Q(sessions__trials__status__in=[Trial.QUEUED, Trial.RUNNING])),
+        failed=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.FAILED)),
+        done=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.DONE)),
+    )
+    query, group = request.GET.get("q", "").strip(), request.GET.get("group", "")
+    if query:
+        patients = patients.filter(code__icontains=query)
+    if group in ("aclr", "control"):
+        patients = patients.filter(group=group)
+    if request.GET.get("format") == "csv":
+        rows = [
+            {
+                "code": p.code,
+                "group": p.group,
+                "involved_leg": p.involved_leg,
+                "last_session": p.last_session,
+                "trials_done": p.done,
+                "in_progress": p.pending,
+                "failed": p.failed,
+            }
+            for p in patients
+        ]
+        return csv_response("patients.csv", rows)
+    machines = Machine.objects.for_user(request.user)
+    return render(
+        request, "sessions/patient_list.html", {"patients": patients, "q": query, "group": group, "machines": machines}
+    )
+
+
+def _weekly_rows(patient: Patient, progress: dict, sessions) -> list[dict]:
+    """The progress weeks with weeks since surgery and the estimated peak force's change from the first week."""
+    first = progress["weeks"][0] if progress["weeks"] else None
+    rows = []
+    for week in progress["weeks"]:
+        session = next((s for s in sessions if s.week == week["week"]), None)
+        since = (session.date - patient.surgery_date).days // 7 if session and patient.surgery_date else None
+        change = None
+        if first and week["peak_force_n"]["estimated"] is not None and first["peak_force_n"]["estimated"]:
+            change = 100.0 * (week["peak_force_n"]["estimated"] / first["peak_force_n"]["estimated"] - 1.0)
+        rows.append({**week, "weeks_since_surgery": since, "peak_change_pct": change})
+    return rows
+
+
+@login_required
+def patient_detail(request, pk: int):
+    patient = get_object_or_404(Patient.objects.for_user(request.user).select_related("clinic"), pk=pk)
+    try:
+        load = float(request.GET.get("load", 0.5))
+    except ValueError:
+        load = 0.5
+    leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
+    progress = patient_progress(patient, load=load, leg=leg)
+    AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
+    sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")
+    threshold = patient.clinic.symmetry_threshold_pct
+    weeks, trend = progress["weeks"], progress["trend"]
+    context = {
+        "patient": patient,
+        "progress": progress,
+        "rows": _weekly_rows(patient, progress, sessions),
+        "sessions": sessions,
+        "load": load,
+        "leg": progress["leg"],
+        "threshold": threshold,
+        "charts": {
+            "chart-reps": to_json(progress_figure(weeks, trend, "reps_normalized", "Repetitions, normalised")),
+            "chart-force": to_json(progress_figure(weeks, trend, "peak_force_normalized", "Peak force, normalised")),
+            "chart-symmetry": to_json(symmetry_figure(weeks, threshold)),
+        },
+    }
+    return render(request, "sessions/patient_detail.html", context)
+
+
+@login_required
+def cohort(request):
+    summary = cached_cohort_summary(clinic_ids(request.user))
+    charts = {
+        "chart-reps": to_json(cohort_figure(summary["trends"], "reps_normalized", "Repetitions, normalised (mean)")),
+        "chart-force": to_json(
+            cohort_figure(summary["trends"], "peak_force_normalized", "Peak force, normalised (mean)")
+        ),
+    }
+    return render(request, "sessions/cohort.html", {"summary": summary, "charts": charts})
