@@ -162,13 +162,13 @@ def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool
         "table1": table_one(rows),
         "trends": cohort_trends(rows, involved),
         "machine_fit": _fit_document(fitted),
-        "trials": [
-            {
-                "path": str(t.bundle.path.relative_to(root)),
-                "patient_id": t.patient,
-                **{k: t.result[k] for k in ("reps", "peak_force_n", "accuracy", "clock_offset_s")},
-            }
-            for t in done
-        ],
+        "trials": [_trial_entry(t, root) for t in done],
         "failed": [{"path": str(t.bundle.path.relative_to(root)), "error": t.error} for t in trials if t.error],
+    }
+
+
+def _trial_entry(trial: CohortTrial, root: Path) -> dict[str, Any]:
+    kept = ("reps", "peak_force_n", "accuracy", "clock_offset_s")
+    return {"path": str(trial.bundle.path.relative_to(root)), "patient_id": trial.patient} | {
+        k: trial.result[k] for k in kept
     }

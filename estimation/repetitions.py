@@ -175,11 +175,19 @@ def repetition_table(
             )
         )
         returns.append(float(-np.min(v[peak : end + 1])))
+    _flag(reps, returns, incomplete_fraction=incomplete_fraction, slam_ratio=slam_ratio, break_s=break_s)
+    return reps
+
+
+def _flag(
+    reps: list[Repetition], returns: list[float], *, incomplete_fraction: float, slam_ratio: float, break_s: float
+) -> None:
+    """Add the ``incomplete``, ``slam`` and ``break`` flags of :func:`repetition_table`."""
     if not reps:
-        return reps
+        return
     best = max(r.range_m for r in reps)
     median_return = float(np.median(returns))
-    for rep, ret in zip(reps, returns, strict=False):
+    for rep, ret in zip(reps, returns, strict=True):
         if rep.range_m < incomplete_fraction * best:
             rep.flags.append("incomplete")
         if median_return > 0 and ret > slam_ratio * median_return:
@@ -187,4 +195,3 @@ def repetition_table(
     for left, right in itertools.pairwise(reps):
         if right.start_s - left.end_s > break_s:
             left.flags.append("break")
-    return reps

@@ -148,21 +148,24 @@ def patient_weeks(rows: Iterable[TrialSummary], *, leg: str, load: float) -> tup
         for key in TREND_KEYS
         for side in SIDES
     }
-    out = []
-    for week in weeks:
-        row, pair = latest[(week, leg)], latest.get((week, other))
-        right, left = (row, pair) if leg == "right" else (pair, row)
-        entry: dict[str, Any] = {"week": week}
-        for key, block in zip(TREND_KEYS, ("reps", "peak_force_n"), strict=True):
-            entry[block] = {side: row.value(key, side) for side in SIDES}
-            entry[key] = {side: _normalised(row.value(key, side), best[(key, side)]) for side in SIDES}
-        entry["symmetry_pct"] = {
-            side: percent_symmetry(right.value("reps", side), left.value("reps", side)) if pair else None
-            for side in SIDES
-        }
-        out.append(entry)
+    out = [_week_entry(week, latest[(week, leg)], latest.get((week, other)), leg, best) for week in weeks]
     trend = {key: {side: _trend(weeks, [e[key][side] for e in out]) for side in SIDES} for key in TREND_KEYS}
     return out, trend
+
+
+def _week_entry(
+    week: int, row: TrialSummary, pair: TrialSummary | None, leg: str, best: dict[tuple[str, str], float]
+) -> dict[str, Any]:
+    """One week of :func:`patient_weeks`: raw and normalised values, and symmetry against ``pair``."""
+    right, left = (row, pair) if leg == "right" else (pair, row)
+    entry: dict[str, Any] = {"week": week}
+    for key, block in zip(TREND_KEYS, ("reps", "peak_force_n"), strict=True):
+        entry[block] = {side: row.value(key, side) for side in SIDES}
+        entry[key] = {side: _normalised(row.value(key, side), best[(key, side)]) for side in SIDES}
+    entry["symmetry_pct"] = {
+        side: percent_symmetry(right.value("reps", side), left.value("reps", side)) if pair else None for side in SIDES
+    }
+    return entry
 
 
 def _trend(weeks: list[int], values: list[float | None]) -> dict[str, Any] | None:

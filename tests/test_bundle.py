@@ -12,7 +12,8 @@ import pytest
 
 from estimation import InputError, load_bundle, run_trial
 from estimation.io.calibration import camera_to_toml_table, read_camera_toml, read_zed_conf, write_zed_conf
-from estimation.io.tables import JOINTS, read_keypoints_csv, read_openpose_frames, read_time_series
+from estimation.io.openpose import read_openpose_frames
+from estimation.io.tables import JOINTS, read_keypoints_csv, read_time_series
 from tests.conftest import make_rig
 
 

@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from estimation.force import FitSample, G, fit_machine, machine_force, paper_force
 from estimation.machine import Machine
-from estimation.tools.synth import true_force
+from estimation.tools.synth_motion import true_force
 
 
 def test_it_applies_equation_3_to_a_known_trajectory() -> None:

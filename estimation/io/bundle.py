@@ -21,7 +21,8 @@ from ..errors import InputError
 from ..machine import Machine
 from .archive import BundleSource, extract_bundle
 from .calibration import Camera, load_calibration, parse_calibration
-from .tables import Keypoints, read_frame_times, read_keypoints_csv, read_openpose_frames, read_time_series
+from .openpose import read_openpose_frames
+from .tables import Keypoints, read_frame_times, read_keypoints_csv, read_time_series
 from .trial_json import Region, TrialSpec, parse_trial_json
 from .video import video_frame_count
 

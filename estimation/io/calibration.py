@@ -113,6 +113,21 @@ def _intrinsics(section: configparser.SectionProxy, file: str) -> tuple[np.ndarr
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), dist
 
 
+def _zed_resolution(available: list[str], image_size: tuple[int, int] | None, file: str) -> str:
+    """The resolution section to read: the only one, or the one of ``image_size``."""
+    if image_size is None:
+        if len(available) > 1:
+            raise InputError(
+                f"holds several resolutions ({', '.join(available)}): give image_size in trial.json", file=file
+            )
+        return available[0]
+    matches = [r for r in available if ZED_RESOLUTIONS[r] == tuple(image_size)]
+    if not matches:
+        offered = ", ".join(f"{r} {w}x{h}" for r in available for (w, h) in [ZED_RESOLUTIONS[r]])
+        raise InputError(f"does not cover the image size {image_size[0]}x{image_size[1]} (it has {offered})", file=file)
+    return matches[0]
+
+
 def read_zed_conf(
     text: str, *, image_size: tuple[int, int] | None = None, file: str = "calibration.conf"
 ) -> list[Camera]:
@@ -132,20 +147,7 @@ def read_zed_conf(
         raise InputError("has no [LEFT_CAM_<RES>] and [RIGHT_CAM_<RES>] sections", file=file)
     if not parser.has_section("STEREO"):
         raise InputError("has no [STEREO] section", file=file)
-    if image_size is None:
-        if len(available) > 1:
-            raise InputError(
-                f"holds several resolutions ({', '.join(available)}): give image_size in trial.json", file=file
-            )
-        res = available[0]
-    else:
-        matches = [r for r in available if ZED_RESOLUTIONS[r] == tuple(image_size)]
-        if not matches:
-            offered = ", ".join(f"{r} {w}x{h}" for r in available for (w, h) in [ZED_RESOLUTIONS[r]])
-            raise InputError(
-                f"does not cover the image size {image_size[0]}x{image_size[1]} (it has {offered})", file=file
-            )
-        res = matches[0]
+    res = _zed_resolution(available, image_size, file)
     stereo = parser["STEREO"]
     baseline_mm = _number(stereo, "Baseline", file)
     if baseline_mm <= 0:

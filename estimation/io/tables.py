@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass
 
@@ -29,30 +28,6 @@ JOINTS: tuple[str, ...] = (
 )
 JOINT_INDEX = {name: i for i, name in enumerate(JOINTS)}
 
-# OpenPose keypoint indices of our joints (BODY_25 and COCO-18 layouts).
-_OPENPOSE_LAYOUTS = {
-    25: {
-        "hip_left": 12,
-        "hip_right": 9,
-        "knee_left": 13,
-        "knee_right": 10,
-        "ankle_left": 14,
-        "ankle_right": 11,
-        "shoulder_left": 5,
-        "shoulder_right": 2,
-    },
-    18: {
-        "hip_left": 11,
-        "hip_right": 8,
-        "knee_left": 12,
-        "knee_right": 9,
-        "ankle_left": 13,
-        "ankle_right": 10,
-        "shoulder_left": 5,
-        "shoulder_right": 2,
-    },
-}
-
 
 @dataclass(frozen=True)
 class Keypoints:
@@ -70,7 +45,7 @@ class Keypoints:
     views: dict[str, np.ndarray]
 
 
-def _text(data: bytes, file: str) -> str:
+def text_of(data: bytes, file: str) -> str:
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -87,7 +62,7 @@ class _Table:
 
     def __init__(self, data: bytes, file: str, required: tuple[str, ...]) -> None:
         self.file = file
-        self.text = _text(data, file)
+        self.text = text_of(data, file)
         header = next(csv.reader(io.StringIO(self.text)), None)
         if header is None:
             raise InputError("is empty: a header row is required", file=file)
@@ -97,9 +72,8 @@ class _Table:
             raise InputError(
                 f"header lacks column {', '.join(missing)} (found: {', '.join(header) or 'nothing'})", file=file
             )
-        lines = self.text.splitlines()[1:]
-        self._plain = '"' not in self.text and bool(lines) and all(line.strip() for line in lines)
-        self._lines = lines
+        # Quoted cells need the csv module; blank lines are skipped by loadtxt and refused by fast_strings.
+        self._plain = '"' not in self.text
 
     def fast_numbers(self, names: tuple[str, ...]) -> np.ndarray | None:
         """``(rows, len(names))`` floats of a well-formed file, or ``None``."""
@@ -116,14 +90,15 @@ class _Table:
             )
         except ValueError:
             return None
-        return values if np.all(np.isfinite(values)) else None
+        return values if values.size and np.all(np.isfinite(values)) else None
 
     def fast_strings(self, names: tuple[str, ...]) -> list[list[str]] | None:
         """The named columns as strings, row-aligned with :meth:`fast_numbers`, or ``None``."""
         width = len(self.columns)
-        if not self._plain or any(line.count(",") != width - 1 for line in self._lines):
+        lines = self.text.splitlines()[1:]
+        if not self._plain or any(line.count(",") != width - 1 for line in lines):
             return None
-        flat = ",".join(self._lines).split(",")
+        flat = ",".join(lines).split(",")
         return [flat[self.columns[n] :: width] for n in names]
 
     def rows(self, need: int) -> list[tuple[int, list[str]]]:
@@ -306,49 +281,3 @@ def read_keypoints_csv(data: bytes, *, file: str, views: tuple[str, ...]) -> Key
         rows = records[:, 1] == v
         arrays[name][frame_of_row[rows], records[rows, 2].astype(int)] = records[rows, 3:6]
     return Keypoints(times=frame_ms / 1000.0, views=arrays)
-
-
-def read_openpose_frames(frames: list[tuple[str, bytes]]) -> np.ndarray:
-    """Read one view's OpenPose ``*_keypoints.json`` files, in frame order.
-
-    Each file may hold several people; the person with the highest summed
-    confidence over :data:`JOINTS` is taken (the patient fills the frame).
-
-    Returns
-    -------
-    ndarray, shape (n_frames, len(JOINTS), 3)
-    """
-    out = np.full((len(frames), len(JOINTS), 3), np.nan)
-    for frame, (name, data) in enumerate(frames):
-        try:
-            document = json.loads(_text(data, name))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"is not valid JSON (line {exc.lineno})", file=name) from exc
-        people = document.get("people", []) if isinstance(document, dict) else None
-        if not isinstance(people, list):
-            raise InputError("must hold a 'people' list", file=name, field="people")
-        best, best_score = None, -1.0
-        for person_number, person in enumerate(people):
-            flat = person.get("pose_keypoints_2d") if isinstance(person, dict) else None
-            if not isinstance(flat, list) or len(flat) // 3 not in _OPENPOSE_LAYOUTS or len(flat) % 3:
-                raise InputError(
-                    "pose_keypoints_2d must hold 25 (BODY_25) or 18 (COCO) triplets",
-                    file=name,
-                    field=f"people[{person_number}].pose_keypoints_2d",
-                )
-            try:
-                points = np.asarray(flat, dtype=float).reshape(-1, 3)
-            except (TypeError, ValueError):
-                raise InputError(
-                    "must hold numbers", file=name, field=f"people[{person_number}].pose_keypoints_2d"
-                ) from None
-            layout = _OPENPOSE_LAYOUTS[points.shape[0]]
-            ours = points[[layout[j] for j in JOINTS]]
-            score = float(np.nansum(ours[:, 2]))
-            if score > best_score:
-                best, best_score = ours, score
-        if best is not None:
-            best = best.copy()
-            best[best[:, 2] <= 0] = np.nan
-            out[frame] = best
-    return out

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -23,22 +24,106 @@ from .models import ModelStore
 from .topdown import make_estimator
 
 
-def _frames(path: Path, name: str) -> tuple[cv2.VideoCapture, int, float, tuple[int, int]]:
-    capture = cv2.VideoCapture(str(path))
-    if not capture.isOpened():
-        raise InputError("is not a video that OpenCV can read (unknown container or codec)", file=name)
-    count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
-    fps = float(capture.get(cv2.CAP_PROP_FPS))
-    size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-    return capture, count, fps, size
+@dataclass
+class _Stream:
+    """One opened video file: its capture, what the container says, and the cameras it holds."""
+
+    label: str
+    capture: cv2.VideoCapture
+    count: int
+    fps: float
+    size: tuple[int, int]
+    cameras: list[str]
+
+    @classmethod
+    def open(cls, path: Path, label: str, cameras: list[str]) -> _Stream:
+        capture = cv2.VideoCapture(str(path))
+        if not capture.isOpened():
+            raise InputError("is not a video that OpenCV can read (unknown container or codec)", file=label)
+        size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        count, fps = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)), float(capture.get(cv2.CAP_PROP_FPS))
+        return cls(label, capture, count, fps, size, cameras)
+
+    @property
+    def view_size(self) -> tuple[int, int]:
+        """Pixels of one camera's view: a side-by-side stream holds two, left half first."""
+        return (self.size[0] // len(self.cameras), self.size[1])
+
+    def frames(self) -> Iterator[list[np.ndarray]]:
+        """Each decoded frame (RGB), split into one image per camera."""
+        while True:
+            ok, frame = self.capture.read()
+            if not ok:
+                return
+            rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            width = rgb.shape[1] // len(self.cameras)
+            yield [np.ascontiguousarray(rgb[:, k * width : (k + 1) * width]) for k in range(len(self.cameras))]
 
 
-def _read(capture: cv2.VideoCapture) -> Iterator[np.ndarray]:
-    while True:
-        ok, frame = capture.read()
-        if not ok:
-            return
-        yield cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+def _open_streams(videos: dict[str, Path] | Path, cameras: list[Camera], names: dict[str, str]) -> list[_Stream]:
+    if not isinstance(videos, dict):
+        if len(cameras) != 2:
+            raise InputError("a side-by-side stereo video needs a two-camera calibration", field="stereo_video")
+        path = Path(videos)
+        return [_Stream.open(path, names.get("stereo", path.name), [c.name for c in cameras])]
+    streams = []
+    try:
+        for camera in cameras:
+            path = Path(videos[camera.name])
+            streams.append(_Stream.open(path, names.get(camera.name, path.name), [camera.name]))
+    except InputError:
+        _release(streams)
+        raise
+    return streams
+
+
+def _release(streams: list[_Stream]) -> None:
+    for stream in streams:
+        stream.capture.release()
+
+
+def _check_streams(streams: list[_Stream], cameras: list[Camera]) -> int:
+    """Every stream has the same frame count and its cameras' calibrated size; returns the count."""
+    counts = {s.label: s.count for s in streams}
+    if len(set(counts.values())) > 1:
+        detail = ", ".join(f"{label} {n}" for label, n in counts.items())
+        raise InputError(f"the views have different numbers of frames ({detail})", field="views")
+    sizes = {c.name: tuple(c.size) for c in cameras}
+    for stream in streams:
+        expected, got = sizes[stream.cameras[0]], stream.view_size
+        if got != expected:
+            raise InputError(
+                f"frames are {got[0]}x{got[1]} per view but the calibration is for {expected[0]}x{expected[1]}",
+                file=stream.label,
+            )
+    return streams[0].count
+
+
+def _checked_views(
+    arrays: dict[str, list[np.ndarray]], total: int, names: dict[str, str]
+) -> tuple[int, dict[str, np.ndarray]]:
+    """Decoded frames per camera as arrays, cut to the shortest view; errors for a truncated file or no person."""
+    decoded = min(len(frames) for frames in arrays.values())
+    if decoded == 0:
+        raise InputError("holds no frame that could be decoded", field="views")
+    if total > 0 and decoded < total - 1:
+        # Containers may over-count by one; more missing frames is a truncated or damaged file.
+        raise InputError(f"decoding stopped after {decoded} of {total} frames: the file looks truncated", field="views")
+    views = {name: np.asarray(f[:decoded]).reshape(decoded, len(JOINTS), 3) for name, f in arrays.items()}
+    for name, array in views.items():
+        if not np.isfinite(array[..., 0]).any():
+            raise InputError("no person was found in this view", file=names.get(name, name))
+    return decoded, views
+
+
+def _frame_times(frame_times: np.ndarray | None, decoded: int, fps: float) -> np.ndarray:
+    if frame_times is None:
+        if not fps > 0:
+            raise InputError("the video gives no frame rate: add frame_times (frames.csv)", field="frame_times")
+        return np.arange(decoded) / fps
+    if frame_times.size < decoded:
+        raise InputError(f"has {frame_times.size} frames but the videos have {decoded}", field="frame_times")
+    return frame_times[:decoded]
 
 
 def video_keypoints(
@@ -53,7 +138,7 @@ def video_keypoints(
     overlay_dir: Path | None = None,
     overlay_count: int = 3,
 ) -> Keypoints:
-    """Run pose estimation on every view and return :class:`~estimation.tables.Keypoints`.
+    """Run pose estimation on every view and return :class:`~estimation.io.Keypoints`.
 
     Parameters
     ----------
@@ -75,40 +160,19 @@ def video_keypoints(
     """
     models = models or ModelStore()
     names = names or {}
-    side_by_side = not isinstance(videos, dict)
-    if side_by_side and len(cameras) != 2:
-        raise InputError("a side-by-side stereo video needs a two-camera calibration", field="stereo_video")
-    paths = {"stereo": Path(videos)} if side_by_side else {c.name: Path(videos[c.name]) for c in cameras}
-    opened = {view: _frames(path, names.get(view, path.name)) for view, path in paths.items()}
+    streams = _open_streams(videos, cameras, names)
     try:
-        counts = {view: o[1] for view, o in opened.items()}
-        if len(set(counts.values())) > 1:
-            detail = ", ".join(f"{names.get(v, paths[v].name)} {n}" for v, n in counts.items())
-            raise InputError(f"the views have different numbers of frames ({detail})", field="views")
-        for view, (_, _, _, size) in opened.items():
-            expected = cameras[0].size if view == "stereo" else next(c.size for c in cameras if c.name == view)
-            got = (size[0] // 2, size[1]) if view == "stereo" else size
-            if got != tuple(expected):
-                raise InputError(
-                    f"frames are {got[0]}x{got[1]} per view but the calibration is for {expected[0]}x{expected[1]}",
-                    file=names.get(view, paths[view].name),
-                )
-        total = next(iter(counts.values()))
+        total = _check_streams(streams, cameras)
         trackers = {c.name: make_estimator(models, region=(regions or {}).get(c.name)) for c in cameras}
-        streams = {view: _read(o[0]) for view, o in opened.items()}
+        keep = set(np.linspace(0, max(total - 1, 0), overlay_count).round().astype(int)) if overlay_dir else set()
         done = [0]
 
-        def track(view: str) -> dict[str, list[np.ndarray]]:
+        def track(stream: _Stream) -> dict[str, list[np.ndarray]]:
             """One decoded stream through its tracker(s); decode and inference release the GIL."""
-            names_here = [c.name for c in cameras] if view == "stereo" else [view]
-            found = {name: [] for name in names_here}
-            keep = set(np.linspace(0, max(total - 1, 0), overlay_count).round().astype(int)) if overlay_dir else set()
-            for index, frame in enumerate(streams[view]):
-                parts = (
-                    [frame[:, : frame.shape[1] // 2], frame[:, frame.shape[1] // 2 :]] if view == "stereo" else [frame]
-                )
-                for name, part in zip(names_here, parts, strict=True):
-                    found[name].append(trackers[name](np.ascontiguousarray(part)))
+            found: dict[str, list[np.ndarray]] = {name: [] for name in stream.cameras}
+            for index, parts in enumerate(stream.frames()):
+                for name, part in zip(stream.cameras, parts, strict=True):
+                    found[name].append(trackers[name](part))
                     if index in keep:
                         write_overlay(part, found[name][-1], Path(overlay_dir) / f"overlay_{name}_{index:05d}.png")
                 done[0] += 1
@@ -118,33 +182,11 @@ def video_keypoints(
 
         # One thread per video file: views are independent trackers, so two cameras use two cores.
         with ThreadPoolExecutor(max_workers=len(streams)) as pool:
-            results = list(pool.map(track, list(streams)))
-        arrays = {name: frames for result in results for name, frames in result.items()}
-        shortest = min(len(frames) for frames in arrays.values())
-        arrays = {name: frames[:shortest] for name, frames in arrays.items()}
+            arrays = {name: frames for result in pool.map(track, streams) for name, frames in result.items()}
     finally:
-        for capture, *_ in opened.values():
-            capture.release()
-    decoded = len(next(iter(arrays.values())))
-    if decoded == 0:
-        raise InputError("holds no frame that could be decoded", field="views")
-    if total > 0 and decoded < total - 1:
-        # Containers may over-count by one; more missing frames is a truncated or damaged file.
-        raise InputError(f"decoding stopped after {decoded} of {total} frames: the file looks truncated", field="views")
-    views = {name: np.asarray(frames).reshape(decoded, len(JOINTS), 3) for name, frames in arrays.items()}
-    for name, array in views.items():
-        if not np.isfinite(array[..., 0]).any():
-            raise InputError("no person was found in this view", file=names.get(name, name))
-    if frame_times is None:
-        fps = next(iter(opened.values()))[2]
-        if not fps > 0:
-            raise InputError("the video gives no frame rate: add frame_times (frames.csv)", field="frame_times")
-        times = np.arange(decoded) / fps
-    else:
-        if frame_times.size < decoded:
-            raise InputError(f"has {frame_times.size} frames but the videos have {decoded}", field="frame_times")
-        times = frame_times[:decoded]
-    return Keypoints(times=times, views=views)
+        _release(streams)
+    decoded, views = _checked_views(arrays, total, names)
+    return Keypoints(times=_frame_times(frame_times, decoded, streams[0].fps), views=views)
 
 
 _BONES = [("shoulder_left", "shoulder_right"), ("hip_left", "hip_right")] + [

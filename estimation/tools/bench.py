@@ -2,8 +2,8 @@
 
 Prints, per camera rate: the published figures, the ``paper`` and ``default`` methods on
 the same synthetic cohort, the error ratio (default error / paper error, target <= 0.5),
-and timings: the numeric pipeline per trial on one core (bundle already read) and the
-whole cohort run including reading every file.
+and timings on one core: per trial, reading its bundle included (and the numeric part
+alone), and the whole cohort run.
 """
 
 from __future__ import annotations
@@ -36,16 +36,19 @@ TARGETS = {
 METRICS = ("displacement_accuracy_pct", "force_accuracy_pct", "reps_accuracy_pct", "symmetry_accuracy_pct")
 
 
-def _per_trial_ms(folder: Path, method: str, count: int = 40) -> float:
-    """Median wall time of estimate + result for ``count`` trials, files already read."""
-    _, trials = read_cohort(folder)
-    loaded = [load_bundle(t.path) for t in trials[:count]]
-    times = []
-    for data in loaded:
+def _per_trial_ms(folder: Path, method: str, count: int = 40) -> tuple[float, float]:
+    """Median time per trial over ``count`` trials: reading, estimate and result; and the same without reading."""
+    _, bundles = read_cohort(folder)
+    whole, numeric = [], []
+    for bundle in bundles[:count]:
         start = time.perf_counter()
+        data = load_bundle(bundle.path)
+        loaded = time.perf_counter()
         build_result(data, estimate_kinematics(data, method=method))
-        times.append(time.perf_counter() - start)
-    return 1000.0 * float(np.median(times))
+        done = time.perf_counter()
+        whole.append(done - start)
+        numeric.append(done - loaded)
+    return 1000.0 * float(np.median(whole)), 1000.0 * float(np.median(numeric))
 
 
 def _fmt(value: float | None) -> str:
@@ -82,9 +85,10 @@ def print_report(report: dict[str, object]) -> None:
         ratio_text = "   -  " if ratio is None else f"{ratio:9.2f}"
         print(f"{key:28s} {PUBLISHED[key]:9.1f} {_fmt(p):>7s} {_fmt(d):>7s} {ratio_text:>9s} {TARGETS[key]:7.1f}")
     for method in ("paper", "default"):
+        whole, numeric = report[f"{method}_trial_ms"]
         print(
-            f"{method:8s}: {report[f'{method}_trial_ms']:.1f} ms per trial (numeric, one core), "
-            f"cohort run {report[f'{method}_cohort_s']:.1f} s with file reading"
+            f"{method:8s}: {whole:.1f} ms per trial on one core with file reading ({numeric:.1f} ms numeric), "
+            f"cohort run {report[f'{method}_cohort_s']:.1f} s"
         )
     trends = report["default"]["trends"]
     for key in ("reps_normalized", "peak_force_normalized"):
