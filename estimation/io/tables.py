@@ -96,7 +96,7 @@ class _Table:
         """The named columns as strings, row-aligned with :meth:`fast_numbers`, or ``None``."""
         width = len(self.columns)
         lines = self.text.splitlines()[1:]
-        if not self._plain or any(line.count(",") != width - 1 for line in lines):
+        if not self._plain or np.any(_commas_per_line("\n".join(lines)) != width - 1):
             return None
         flat = ",".join(lines).split(",")
         return [flat[self.columns[n] :: width] for n in names]
@@ -111,6 +111,14 @@ class _Table:
                 raise InputError(f"has {len(row)} fields, expected at least {need + 1}", file=self.file, row=row_number)
             rows.append((row_number, row))
         return rows
+
+
+def _commas_per_line(text: str) -> np.ndarray:
+    """How many commas each line of ``text`` holds (lines split at ``\n``), counted in C."""
+    codes = np.frombuffer(text.encode(), dtype=np.uint8)
+    commas = np.concatenate([[0], np.cumsum(codes == ord(","))])
+    ends = np.concatenate([np.flatnonzero(codes == ord("\n")), [codes.size]])
+    return np.diff(commas[ends], prepend=0)
 
 
 def _float(cell: str, file: str, row: int, field: str) -> float:
