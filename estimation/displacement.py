@@ -19,10 +19,15 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.stats import rayleigh
 
 from .geometry import triangulate_dlt
 from .io.calibration import Camera
 from .robust import tukey_weights
+
+#: Median of a 2-D residual's length in units of its per-axis sigma (a Rayleigh distribution's
+#: median, ``sqrt(2 ln 2)``): the robust scale of pixel residual norms.
+RAYLEIGH_MEDIAN = float(rayleigh.median())
 
 
 def plane_displacement(points: np.ndarray) -> np.ndarray:
@@ -100,7 +105,7 @@ def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         axis = vh[0]
         offset = whitened - centre
         distance = np.linalg.norm(offset - np.outer(offset @ axis, axis), axis=1)
-        sigma = np.median(distance[keep]) / 1.1774 + 1e-12
+        sigma = np.median(distance[keep]) / RAYLEIGH_MEDIAN + 1e-12
         keep = distance < 3.5 * sigma
     return centre, axis
 
@@ -197,7 +202,7 @@ def rail_displacement(
         position[seen] -= gradient[seen] / hessian[seen]
         information = hessian
         if round_number >= 1:
-            scale = max(1.4826 * float(np.nanmedian(residual[valid])), min_scale_px)
+            scale = max(float(np.nanmedian(residual[valid])) / RAYLEIGH_MEDIAN, min_scale_px)
             weights = conf * tukey_weights(np.nan_to_num(residual, nan=np.inf) / scale)
     inliers = weights > 0
     position[information <= 0] = np.nan

@@ -82,8 +82,15 @@ class Rectification:
     world_to_left: np.ndarray
 
     def projections_world(self) -> np.ndarray:
-        """Both rectified 3x4 projection matrices acting on world coordinates."""
-        return np.stack([self.projection_left @ self.world_to_left, self.projection_right @ self.world_to_left])
+        """Both rectified 3x4 projection matrices acting on world coordinates.
+
+        ``P1`` and ``P2`` of ``cv2.stereoRectify`` act on the rectified first camera's frame,
+        which is the first camera's frame turned by ``R1``: world -> first camera -> ``R1`` -> ``P``.
+        """
+        rectified = np.eye(4)
+        rectified[:3, :3] = self.rotation_left
+        to_rectified = rectified @ self.world_to_left
+        return np.stack([self.projection_left @ to_rectified, self.projection_right @ to_rectified])
 
 
 def rectify_stereo(left: Camera, right: Camera) -> Rectification:

@@ -1,12 +1,14 @@
 """Repetition counting, percent symmetry and the per-repetition table.
 
-The paper (Kim et al. 2018, sec. III-E) zero-centres the smoothed displacement within the
-window of interest and counts zero crossings with negative slope (:func:`count_repetitions`
-without a prominence). A crossing of the mean is a threshold in the middle of the motion:
-a stutter on the way down crosses it twice, and an incomplete last repetition may not
-reach it. The ``default`` method counts full-extension peaks by their prominence instead
-(a peak must stand a quarter of the set's range above its troughs), which puts the decision
-far from both. Percent symmetry is eq. 4.
+A repetition is what the instrumented machine counts: the paper's rule (Kim et al. 2018,
+sec. III-E) zero-centres the displacement within the window of interest and tallies the
+zero crossings with negative slope (:func:`count_repetitions`). Applied to the encoder it
+gives ``reps.measured``; each method estimates that same number from its camera track. A
+stutter on the way down that crosses the mean twice counts twice, on the machine as in the
+estimate; a failed push that never rises above the window's mean is not counted. The
+per-repetition table (:func:`repetition_table`) lists every push of enough prominence and
+marks which ones the rule counts: a push it does not count is flagged ``incomplete``.
+Percent symmetry is eq. 4.
 """
 
 from __future__ import annotations
@@ -41,30 +43,28 @@ def repetition_peaks(x: np.ndarray, *, min_prominence_fraction: float, min_promi
     return peaks
 
 
-def count_repetitions(
-    displacement: np.ndarray, *, min_prominence_fraction: float | None = None, min_prominence_m: float = 0.0
-) -> int:
-    """Repetitions in a displacement series already cut to the window of interest.
+def count_repetitions(displacement: np.ndarray, *, hysteresis_m: float = 0.0) -> int:
+    """Downward crossings of the mean by a displacement series already cut to the window of interest.
 
     Parameters
     ----------
     displacement : ndarray
-        Smoothed displacement samples in time order (``nan`` are dropped).
-    min_prominence_fraction : float, optional
-        ``None``: the paper's count of downward crossings of the mean. A number: count the
-        peaks at least this prominent, as a fraction of the 5-95 % range (the default
-        method's counter).
-    min_prominence_m : float
-        With ``min_prominence_fraction``: the absolute floor of :func:`repetition_peaks`.
+        Displacement samples in time order (``nan`` are dropped).
+    hysteresis_m : float
+        0 is the paper's rule: a sample above the mean followed by one at or below it. A
+        positive band counts a crossing once the signal has been above ``mean + h`` and
+        then reaches ``mean - h``, so that noise around the mean is not a repetition.
     """
     x = np.asarray(displacement, dtype=float)
     x = x[np.isfinite(x)]
     if x.size < 2:
         return 0
-    if min_prominence_fraction is None:
-        return int(_downward_crossings(x - x.mean()).size)
-    peaks = repetition_peaks(x, min_prominence_fraction=min_prominence_fraction, min_prominence_m=min_prominence_m)
-    return int(peaks.size)
+    centred = x - x.mean()
+    if hysteresis_m <= 0:
+        return int(_downward_crossings(centred).size)
+    state = np.where(centred > hysteresis_m, 1, np.where(centred <= -hysteresis_m, -1, 0))
+    state = state[state != 0]
+    return int(np.sum((state[:-1] == 1) & (state[1:] == -1)))
 
 
 def percent_symmetry(reps_right: float | None, reps_left: float | None) -> float | None:
@@ -89,6 +89,8 @@ class Repetition:
     peak_force_n: float | None
     mean_power_w: float | None
     knee_angle_deg: float | None = None
+    #: Whether the machine's rule counts this push (it rises above the window's mean and comes back below it).
+    counted: bool = True
     flags: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, object]:
@@ -102,6 +104,7 @@ class Repetition:
             "peak_force_n": self.peak_force_n,
             "mean_power_w": self.mean_power_w,
             "knee_angle_deg": self.knee_angle_deg,
+            "counted": self.counted,
             "flags": list(self.flags),
         }
 
@@ -129,7 +132,9 @@ def repetition_table(
     ``break``
         More than ``break_s`` at the bottom before the next repetition.
     ``incomplete``
-        Range below ``incomplete_fraction`` of the set's best range.
+        Range below ``incomplete_fraction`` of the set's best range, or a push that the
+        machine's rule does not count (``counted`` false: no downward crossing of the mean
+        follows it before the next push).
     ``slam``
         Peak return speed above ``slam_ratio`` times the set's median return speed.
 
@@ -151,6 +156,7 @@ def repetition_table(
     bounds = np.concatenate([[0], peaks, [x.size - 1]])
     troughs = [int(bounds[k] + np.argmin(x[bounds[k] : bounds[k + 1] + 1])) for k in range(bounds.size - 1)]
     tolerance = 0.02 * float(high - low)
+    crossings = _downward_crossings(x - x.mean())
     reps: list[Repetition] = []
     returns: list[float] = []
     for k, peak in enumerate(peaks):
@@ -172,6 +178,9 @@ def repetition_table(
                 mean_velocity_mps=float((x[peak] - x[start]) / max(t[peak] - t[start], 1e-9)),
                 peak_force_n=rep_force,
                 mean_power_w=power,
+                counted=bool(
+                    np.any((crossings >= peak) & (crossings < (peaks[k + 1] if k + 1 < peaks.size else x.size)))
+                ),
             )
         )
         returns.append(float(-np.min(v[peak : end + 1])))
@@ -188,7 +197,7 @@ def _flag(
     best = max(r.range_m for r in reps)
     median_return = float(np.median(returns))
     for rep, ret in zip(reps, returns, strict=True):
-        if rep.range_m < incomplete_fraction * best:
+        if rep.range_m < incomplete_fraction * best or not rep.counted:
             rep.flags.append("incomplete")
         if median_return > 0 and ret > slam_ratio * median_return:
             rep.flags.append("slam")

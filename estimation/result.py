@@ -17,7 +17,7 @@ from .io import TrialData
 from .kinematics import Kinematics
 from .machine import Machine
 from .methods import get_method
-from .repetitions import repetition_table
+from .repetitions import count_repetitions, repetition_table
 from .scoring import count_error, encoder_displacement, estimate_clock_offset, nrmse, rmse, sample_at
 from .smoothing import Track
 
@@ -35,6 +35,8 @@ class Measured:
     displacement_m: np.ndarray | None
     force_n: np.ndarray | None
     peak_force_n: float | None
+    #: The machine's count: the paper's rule on the encoder's own samples inside the window.
+    repetitions: int | None = None
 
 
 def estimate_force(kin: Kinematics, data: TrialData, *, machine: Machine | None = None) -> np.ndarray | None:
@@ -56,19 +58,21 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
         return None
     grid = kin.track.time_s
     offset = 0.0
-    displacement = force = peak = None
+    displacement = force = peak = reps = None
     if data.encoder is not None:
         enc_t, counts = data.encoder
         enc_x = encoder_displacement(counts, data.trial.machine)
         if data.trial.align_clocks:
             offset = estimate_clock_offset(grid, kin.track.displacement_m, enc_t, enc_x)
         displacement = sample_at(enc_t, enc_x, grid, offset_s=offset)
+        in_window = (enc_t >= grid[0] + offset) & (enc_t <= grid[-1] + offset)
+        reps = count_repetitions(enc_x[in_window]) if in_window.sum() >= 2 else None
     if data.force_plate is not None:
         fp_t, fp_f = data.force_plate
         force = sample_at(fp_t, fp_f, grid, offset_s=offset)
         inside = (fp_t >= grid[0] + offset) & (fp_t <= grid[-1] + offset)
         peak = float(np.max(fp_f[inside])) if inside.any() else None
-    return Measured(offset, displacement, force, peak)
+    return Measured(offset, displacement, force, peak, reps)
 
 
 def _series(values: np.ndarray | None, digits: int) -> list[float | None] | None:
@@ -158,7 +162,8 @@ def build_result(
     meas_x = measured.displacement_m if measured is not None else None
     meas_f = measured.force_n if measured is not None else None
     reps_est = method.count(track.smoothed_m)
-    reps_meas = method.count(meas_x[np.isfinite(meas_x)]) if meas_x is not None else None
+    reps_meas = measured.repetitions if measured is not None else None
+    repetitions = _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg)
     result = {
         "format": RESULT_FORMAT,
         "pipeline_version": __version__,
@@ -173,7 +178,11 @@ def build_result(
             "estimated_n": _series(force, 2),
             "measured_n": _series(meas_f, 2),
         },
-        "reps": {"estimated": reps_est, "measured": reps_meas},
+        "reps": {
+            "estimated": reps_est,
+            "measured": reps_meas,
+            "incomplete": sum(not r["counted"] for r in repetitions),
+        },
         "peak_force_n": {
             "estimated": float(np.max(force)) if force is not None else None,
             "measured": measured.peak_force_n if measured else None,
@@ -185,7 +194,7 @@ def build_result(
             "frames_used": kin.frames_used,
             "reprojection_rmse_px": kin.reprojection_rmse_px,
         },
-        "repetitions": _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg),
+        "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
         "geometry": kin.geometry,
         "trial": {

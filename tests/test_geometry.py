@@ -173,3 +173,48 @@ def test_merge_puts_both_hips_on_one_direction_and_origin() -> None:
     # Regression: a hip whose sign came out flipped used to be averaged in reversed.
     assert_allclose(position, s + 1.0, atol=1e-12)
     assert_allclose(information[[0, 10]], [3.0, 2.0])
+
+
+def _pitched_rolled_rig() -> list[Camera]:
+    """A pair whose right camera is pitched, rolled and yawed, 3 cm above and 1 cm ahead of the left one."""
+    left = make_rig()[0]
+    rotation = _rotation(0.05, 0.03, 0.04)
+    centre = np.array([0.12, 0.03, 0.01])
+    return [left, Camera("right", left.matrix.copy(), left.distortion, rotation, -rotation @ centre, left.size)]
+
+
+def test_rectified_triangulation_lands_in_the_world_frame_on_a_pitched_and_rolled_rig() -> None:
+    # Regression: the rectified projections omitted R1, which is the identity only for a yawed pair;
+    # here R1 turns by about 15 degrees and the points came back up to 0.44 m away.
+    rng = np.random.default_rng(7)
+    cams = _pitched_rolled_rig()
+    rect = rectify_stereo(*cams)
+    assert np.degrees(np.arccos((np.trace(rect.rotation_left) - 1) / 2)) > 10.0
+    world = _points(rng)
+    left = undistort_points(
+        cams[0], project_points(cams[0], world), rotation=rect.rotation_left, projection=rect.projection_left
+    )
+    right = undistort_points(
+        cams[1], project_points(cams[1], world), rotation=rect.rotation_right, projection=rect.projection_right
+    )
+    # Exact correspondences: round-off only, as on the yawed rig.
+    assert_allclose(triangulate_dlt(rect.projections_world(), np.stack([left, right])), world, atol=1e-5)
+
+
+def test_the_rail_fit_rejects_observations_six_sigmas_off() -> None:
+    # Regression: 2-D residual lengths were scaled by 1.4826 (a 1-D normal's constant) instead of
+    # by the Rayleigh median 1.1774, which put Tukey's cut at about 8 sigma instead of 4.685.
+    rng = np.random.default_rng(8)
+    cams = make_rig()
+    n, sigma = 300, 1.5
+    s = 0.2 * (1 - np.cos(np.linspace(0, 10 * 2 * np.pi, n)))
+    world = np.array([-0.3, 0.3, 4.0]) + np.outer(s, [-0.96, -0.26, 0.0])
+    pix = [project_points(c, world) + rng.normal(0, sigma, (n, 2)) for c in cams]
+    off = np.arange(3, n, 20)
+    pix[0][off] += 6.0 * sigma * np.array([0.6, 0.8])  # 6 sigma away, between 4.685 and 8
+    obs = np.stack([undistort_points(c, p) for c, p in zip(cams, pix, strict=True)])
+    fit = rail_displacement(cams, obs, np.full((2, n), 0.9), min_scale_px=0.1)
+    assert not fit.inliers[0, off].any()
+    clean = np.setdiff1d(np.arange(n), off)
+    # Gaussian residuals pass Tukey's 4.685 sigma cut with probability 1 - exp(-4.685^2 / 2) > 0.9999.
+    assert fit.inliers[:, clean].mean() > 0.99

@@ -1,4 +1,4 @@
-"""Repetition counting (paper and hysteresis), percent symmetry (eq. 4), per-repetition table."""
+"""Repetition counting (the machine's rule, with and without hysteresis), percent symmetry (eq. 4), the table."""
 
 from __future__ import annotations
 
@@ -17,31 +17,42 @@ def _cycles(count: int, *, rate: float = 20.0, period: float = 2.5) -> tuple[np.
 def test_it_counts_one_negative_crossing_per_cycle(count: int) -> None:
     _, x = _cycles(count)
     assert count_repetitions(x) == count
-    assert count_repetitions(x, min_prominence_fraction=0.25) == count
+    assert count_repetitions(x, hysteresis_m=0.01) == count
 
 
 def test_it_counts_nothing_in_a_constant_signal() -> None:
     assert count_repetitions(np.full(100, 0.3)) == 0
-    assert count_repetitions(np.full(100, 0.3), min_prominence_fraction=0.25) == 0
+    assert count_repetitions(np.full(100, 0.3), hysteresis_m=0.01) == 0
 
 
-def test_prominence_ignores_a_stutter_that_double_counts_plain_crossings() -> None:
+def test_a_hysteresis_band_ignores_wobble_that_the_plain_rule_counts() -> None:
     t, x = _cycles(10)
     wobble = x.copy()
-    # A hesitation at the mean on every return: plain zero crossings count it twice.
+    # A 1-cm wobble at the mean on every return: the plain rule counts each crossing of it.
     for k in range(10):
         near = (t > k * 2.5 + 1.85) & (t < k * 2.5 + 2.0)
         wobble[near] = 0.2 + 0.01 * np.sin(40 * t[near])
     assert count_repetitions(wobble) > 10
-    assert count_repetitions(wobble, min_prominence_fraction=0.25) == 10
+    assert count_repetitions(wobble, hysteresis_m=0.02) == 10
 
 
-def test_prominence_counts_an_incomplete_repetition_that_misses_the_mean() -> None:
+def test_a_failed_push_below_the_mean_is_listed_but_not_counted() -> None:
     t, x = _cycles(6)
     last = t > 5 * 2.5
     x[last] *= 0.4  # the sixth push reaches 40 % of the range: below the set's mean
     assert count_repetitions(x) == 5
-    assert count_repetitions(x, min_prominence_fraction=0.25) == 6
+    reps = repetition_table(t, x, np.gradient(x, t))
+    assert len(reps) == 6
+    assert [r.counted for r in reps] == [True] * 5 + [False]
+    assert "incomplete" in reps[5].flags and all("incomplete" not in r.flags for r in reps[:5])
+
+
+def test_a_failed_push_above_the_mean_is_counted_as_the_machine_counts_it() -> None:
+    t, x = _cycles(6)
+    x[t > 5 * 2.5] *= 0.8  # 80 % of the range: above the set's mean, so the machine counts it
+    assert count_repetitions(x) == 6
+    reps = repetition_table(t, x, np.gradient(x, t))
+    assert all(r.counted for r in reps) and "incomplete" in reps[5].flags  # short, but counted
 
 
 def test_it_computes_percent_symmetry_as_equation_4() -> None:

@@ -1,9 +1,9 @@
-"""The project's method: robust rail-line track, robust GCV P-spline, complete machine model, prominence count.
+"""The project's method: robust rail-line track, robust GCV P-spline, complete machine model, the machine's count.
 
 Each hip is fitted on its own rail line in image space (:func:`~estimation.displacement.rail_displacement`),
 the fits merged by their information, smoothed by :func:`~estimation.smoothing.spline_track`; force is
 :func:`~estimation.force.machine_force` (eq. 3 completed with the stack's inertia, friction and the
-moving share of the body); repetitions are peaks of enough prominence. ``docs/methods.md`` gives what
+moving share of the body); repetitions are the machine's rule on the smoothed track. ``docs/methods.md`` gives what
 each step buys.
 """
 
@@ -21,13 +21,10 @@ from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
 from .base import Method
 
-#: Prominence a peak needs to count as a repetition (fraction of the set's 5-95 % range): a
-#: catch-and-push of a few centimetres is not a repetition, an incomplete one (half the range
-#: or more) is. 0.25 counted every trial of the seed-1, seed-7 and seed-2018 small cohorts
-#: right; 0.33 and 0.45 each missed one to three.
-MIN_PROMINENCE_FRACTION = 0.25
-#: ... and at least this much sled travel (m): jitter of a motionless sled is no repetition.
-MIN_PROMINENCE_M = 0.05
+#: Half-width of the band around the mean that a crossing must clear on the estimated track
+#: (metres): the smoothed track's own noise is not a repetition. Chosen on the tuning family
+#: (docs/methods.md).
+COUNT_HYSTERESIS_M = 0.0
 
 
 class DefaultMethod(Method):
@@ -74,6 +71,4 @@ class DefaultMethod(Method):
         )
 
     def count(self, displacement: np.ndarray) -> int:
-        return count_repetitions(
-            displacement, min_prominence_fraction=MIN_PROMINENCE_FRACTION, min_prominence_m=MIN_PROMINENCE_M
-        )
+        return count_repetitions(displacement, hysteresis_m=COUNT_HYSTERESIS_M)
