@@ -41,6 +41,8 @@ class CohortTrial:
     measured: Measured | None = None
     result: dict[str, Any] | None = None
     error: str | None = None
+    #: The machine fitted on the other patients' force plates, when the method fits one.
+    fitted: Machine | None = None
 
     @property
     def patient(self) -> str:
@@ -123,6 +125,24 @@ def _fit_document(fitted: dict[str, Machine]) -> dict[str, Any] | None:
     }
 
 
+def estimate_cohort(
+    folder: Path | str, *, method: str = "default", fit_machine: bool = True
+) -> tuple[list[dict[str, Any]], list[CohortTrial]]:
+    """The patients of ``cohort.json`` and every trial with its result or its error (what :func:`run_cohort` sums up)."""
+    chosen = get_method(method)
+    patients, bundles = read_cohort(Path(folder))
+    trials = [CohortTrial(b) for b in bundles]
+    for trial in trials:
+        _estimate(trial, chosen.name)
+    fitted = leave_one_patient_out(trials) if chosen.fits_machine and fit_machine else {}
+    for trial in trials:
+        if trial.kinematics is not None:
+            trial.fitted = fitted.get(trial.patient)
+            machine = _with_fit(trial.data.trial.machine, trial.fitted)
+            trial.result = build_result(trial.data, trial.kinematics, machine=machine, measured=trial.measured)
+    return patients, trials
+
+
 def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool = True) -> dict[str, Any]:
     """Run every trial of a cohort folder and summarise it as the paper does.
 
@@ -141,24 +161,16 @@ def run_cohort(folder: Path | str, *, method: str = "default", fit_machine: bool
         The ``aclpress-cohort-result/1`` document; trials that could not be read are
         listed under ``failed`` with their error, never silently dropped.
     """
-    chosen = get_method(method)
     root = Path(folder)
-    patients, bundles = read_cohort(root)
-    trials = [CohortTrial(b) for b in bundles]
-    for trial in trials:
-        _estimate(trial, chosen.name)
-    fitted = leave_one_patient_out(trials) if chosen.fits_machine and fit_machine else {}
-    for trial in trials:
-        if trial.kinematics is not None:
-            machine = _with_fit(trial.data.trial.machine, fitted.get(trial.patient))
-            trial.result = build_result(trial.data, trial.kinematics, machine=machine, measured=trial.measured)
+    patients, trials = estimate_cohort(root, method=method, fit_machine=fit_machine)
+    fitted = {t.patient: t.fitted for t in trials if t.fitted is not None}
     done = [t for t in trials if t.result is not None]
     rows = [TrialSummary.from_result(t.patient, t.result) for t in done]
     involved = {p["id"]: p.get("involved_leg") for p in patients if p.get("group") == "aclr"}
     return {
         "format": RESULT_FORMAT,
         "pipeline_version": __version__,
-        "method": chosen.name,
+        "method": get_method(method).name,
         "table1": table_one(rows),
         "trends": cohort_trends(rows, involved),
         "machine_fit": _fit_document(fitted),

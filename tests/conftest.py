@@ -13,9 +13,9 @@ from django.contrib.auth import get_user_model
 from rest_framework.test import APIClient
 
 from estimation.io.calibration import Camera
-from estimation.tools.synth import CohortSpec, generate_cohort
 from patients.models import Clinic, Machine, Membership, Patient
 from sessions.models import Session
+from synth import CohortSpec, generate_cohort
 
 
 def make_rig(*, yaw_deg: float = 0.0, baseline_m: float = 0.12, distortion: bool = True) -> list[Camera]:

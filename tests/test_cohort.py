@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from estimation import run_cohort, run_trial
-from estimation.tools.synth import CohortSpec, generate_cohort
+from synth import CohortSpec, generate_cohort
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,8 @@ from numpy.testing import assert_allclose
 
 from estimation.force import FitSample, G, fit_machine, machine_force, paper_force
 from estimation.machine import Machine
-from estimation.tools.synth_motion import true_force
+from synth import TUNING
+from synth.physics import true_force
 
 
 def test_it_applies_equation_3_to_a_known_trajectory() -> None:
@@ -49,16 +50,9 @@ def test_it_fits_friction_and_moving_mass_from_exact_force() -> None:
         x = 0.18 * (1 - np.cos(rng.uniform(2.0, 3.0) * t))
         v, a = np.gradient(x, t), np.gradient(np.gradient(x, t), t)
         mass, weight = rng.uniform(60, 95), rng.uniform(20, 45)
-        force = true_force(
-            t,
-            x,
-            machine=machine,
-            patient_mass_kg=mass,
-            weight_mass_kg=weight,
-            moving_fraction=0.83,
-            friction_n=27.0,
-            viscous=14.0,
-        )
+        # The simulator's own dynamics (written apart from the estimator's) on the same geometry.
+        hidden = {"moving_mass_fraction": 0.83, "friction_n": 27.0, "viscous_ns_per_m": 14.0}
+        force = true_force(t, x, TUNING, patient_mass_kg=mass, weight_mass_kg=weight, hidden=hidden)
         samples.append(FitSample(a, v, force, mass, weight))
     fitted = fit_machine(samples, machine)
     # Noise-free data: the linear least squares recovers the truth to a small ridge bias.

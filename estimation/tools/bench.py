@@ -1,9 +1,11 @@
-"""``python -m estimation bench``: the paper's Table I beside both methods on one seeded cohort.
+"""``python -m estimation bench``: both methods on both synthetic families, scored against the simulator's truth.
 
-Prints, per camera rate: the published figures, the ``paper`` and ``default`` methods on
-the same synthetic cohort, the error ratio (default error / paper error, target <= 0.5),
-and timings on one core: per trial, reading its bundle included (and the numeric part
-alone), and the whole cohort run.
+Per family (``tuning``: the constants were chosen on it; ``held_out``: other physics and
+capture, never tuned on) and camera rate, it prints the paper's Table I against the true
+series and the true counts (the machine's rule on the true track), beside the published
+figures; per-trial peak force against the true peak; the normalised trends estimated, true and
+measured; the share of patients whose estimated peak-force trend has the true sign; and timings
+on one core: per trial with file reading, and the whole cohort.
 """
 
 from __future__ import annotations
@@ -16,24 +18,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import build_result, estimate_kinematics, load_bundle, run_cohort
-from ..io import read_cohort
-from .synth import CohortSpec, generate_cohort
+from synth import CohortSpec, generate_cohort
+
+from .. import build_result, estimate_kinematics, load_bundle, read_cohort
+from ..cohort import estimate_cohort
+from .truth import Truth, score
 
 PUBLISHED = {
-    "tests": 505,
     "displacement_accuracy_pct": 89.7,
     "force_accuracy_pct": 85.3,
     "reps_accuracy_pct": 97.4,
     "symmetry_accuracy_pct": 96.5,
 }
-TARGETS = {
-    "displacement_accuracy_pct": 96.0,
-    "force_accuracy_pct": 92.5,
-    "reps_accuracy_pct": 99.7,
-    "symmetry_accuracy_pct": 99.4,
-}
-METRICS = ("displacement_accuracy_pct", "force_accuracy_pct", "reps_accuracy_pct", "symmetry_accuracy_pct")
+METRICS = tuple(PUBLISHED)
+SEEDS = {"tuning": 2018, "held_out": 4242}
 
 
 def _per_trial_ms(folder: Path, method: str, count: int = 40) -> tuple[float, float]:
@@ -51,51 +49,69 @@ def _per_trial_ms(folder: Path, method: str, count: int = 40) -> tuple[float, fl
     return 1000.0 * float(np.median(whole)), 1000.0 * float(np.median(numeric))
 
 
-def _fmt(value: float | None) -> str:
-    return "   -  " if value is None else f"{value:6.1f}"
-
-
-def bench_rate(camera_hz: float, *, seed: int, small: bool) -> dict[str, object]:
+def bench_family(family: str, camera_hz: float, *, small: bool) -> dict[str, object]:
     spec = CohortSpec.small(camera_hz=camera_hz) if small else CohortSpec(camera_hz=camera_hz)
     with tempfile.TemporaryDirectory(prefix="aclpress-bench-") as tmp:
         folder = Path(tmp)
-        start = time.perf_counter()
-        generate_cohort(folder, seed=seed, spec=spec)
-        generated = time.perf_counter() - start
-        report: dict[str, object] = {"camera_hz": camera_hz, "generate_s": generated}
+        generate_cohort(folder, seed=SEEDS[family], spec=spec, family=family)
+        truth = Truth.read(folder)
+        report: dict[str, object] = {"family": family, "camera_hz": camera_hz}
         for method in ("paper", "default"):
             start = time.perf_counter()
-            result = run_cohort(folder, method=method)
-            report[method] = result
+            patients, trials = estimate_cohort(folder, method=method)
             report[f"{method}_cohort_s"] = time.perf_counter() - start
+            report[method] = score(trials, truth, patients)
             report[f"{method}_trial_ms"] = _per_trial_ms(folder, method)
     return report
 
 
+def _fmt(value: float | None, width: int = 7) -> str:
+    return f"{'-':>{width}s}" if value is None else f"{value:{width}.1f}"
+
+
+def _print_trends(report: dict[str, object]) -> None:
+    default = report["default"]
+    for key in ("reps_normalized", "peak_force_normalized"):
+        parts = []
+        for label, block in (
+            ("estimated", default["trends"][key]["estimated"]),
+            ("true", default["trends"][key]["measured"]),
+            ("measured", default["trends_measured"][key]["estimated"]),
+        ):
+            parts.append(f"{label} {block['increase_pct']:+5.1f} pp (r2 {block['r2']:.2f})" if block else f"{label} -")
+        print(f"trend {key:22s}: " + ", ".join(parts))
+
+
 def print_report(report: dict[str, object]) -> None:
-    paper, default = report["paper"]["table1"], report["default"]["table1"]
-    print(
-        f"\n== camera {report['camera_hz']:g} Hz: {default['tests']} tests "
-        f"(generated in {report['generate_s']:.1f} s) =="
-    )
-    print(f"{'metric':28s} {'published':>9s} {'paper':>7s} {'default':>7s} {'err ratio':>9s} {'target':>7s}")
+    paper, default = report["paper"], report["default"]
+    print(f"\n== {report['family']} family, camera {report['camera_hz']:g} Hz: {default['table1']['tests']} tests ==")
+    print(f"{'against the truth':28s} {'published':>9s} {'paper':>7s} {'default':>7s} {'err ratio':>9s}")
     for key in METRICS:
-        p, d = paper[key], default[key]
+        p, d = paper["table1"][key], default["table1"][key]
         ratio = (100 - d) / (100 - p) if p is not None and d is not None and p < 100 else None
-        ratio_text = "   -  " if ratio is None else f"{ratio:9.2f}"
-        print(f"{key:28s} {PUBLISHED[key]:9.1f} {_fmt(p):>7s} {_fmt(d):>7s} {ratio_text:>9s} {TARGETS[key]:7.1f}")
+        print(
+            f"{key:28s} {PUBLISHED[key]:9.1f} {_fmt(p)} {_fmt(d)} {_fmt(ratio, 9) if ratio is None else f'{ratio:9.2f}'}"
+        )
+    for method in ("paper", "default"):
+        peak = report[method]["peak_force"]
+        coverage = peak["interval_coverage_pct"]
+        print(
+            f"{method:8s} peak force: mean |error| {peak['mean_abs_error_pct']:.1f} %, bias {peak['bias_pct']:+.1f} %, "
+            f"correlation {peak['correlation']:.3f}"
+            + (f", 95 % interval holds the truth {coverage:.1f} %" if coverage else "")
+        )
+    _print_trends(report)
+    signs = default["patient_signs"]
+    if signs["right_sign_pct"] is not None:
+        print(
+            f"patients whose peak-force trend has the true sign: {signs['right_sign_pct']:.0f} % of {signs['patients']}"
+        )
     for method in ("paper", "default"):
         whole, numeric = report[f"{method}_trial_ms"]
         print(
             f"{method:8s}: {whole:.1f} ms per trial on one core with file reading ({numeric:.1f} ms numeric), "
             f"cohort run {report[f'{method}_cohort_s']:.1f} s"
         )
-    trends = report["default"]["trends"]
-    for key in ("reps_normalized", "peak_force_normalized"):
-        for side in ("estimated", "measured"):
-            block = trends[key][side]
-            if block and block["r2"] is not None:
-                print(f"trend {key:22s} {side:9s}: increase {block['increase_pct']:5.1f} pp, r2 {block['r2']:.2f}")
 
 
 def one_core_command(argv: list[str]) -> tuple[list[str], dict[str, str]] | None:
@@ -121,7 +137,8 @@ def pin_to_one_core() -> None:
     os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
 
 
-def main(*, seed: int = 2018, small: bool = False, rates: list[float] | None = None) -> None:
+def main(*, small: bool = False, rates: list[float] | None = None, families: list[str] | None = None) -> None:
     """Run the benchmark and print it (on one CPU core, as the targets are stated)."""
-    for rate in rates or [8.0, 30.0]:
-        print_report(bench_rate(rate, seed=seed, small=small))
+    for family in families or ["tuning", "held_out"]:
+        for rate in rates or [8.0, 30.0]:
+            print_report(bench_family(family, rate, small=small))

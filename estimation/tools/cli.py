@@ -87,10 +87,10 @@ def _keypoints(args: argparse.Namespace) -> None:
 
 
 def _synth(args: argparse.Namespace) -> None:
-    from .synth import CohortSpec, generate_cohort  # noqa: PLC0415
+    from synth import CohortSpec, generate_cohort  # noqa: PLC0415 - the simulator, outside the estimator
 
     spec = CohortSpec.small(camera_hz=args.camera_hz) if args.small else CohortSpec(camera_hz=args.camera_hz)
-    truth = generate_cohort(Path(args.out), seed=args.seed, spec=spec)
+    truth = generate_cohort(Path(args.out), seed=args.seed, spec=spec, family=args.family)
     print(f"wrote {len(truth['trials'])} trials to {args.out} (ground truth: {args.out}/ground_truth.json)")
 
 
@@ -105,7 +105,7 @@ def _bench(args: argparse.Namespace) -> None:
         if done.returncode:
             raise SystemExit(done.returncode)
         return
-    bench_main(seed=args.seed, small=args.small, rates=args.camera_hz)
+    bench_main(small=args.small, rates=args.camera_hz, families=args.family)
 
 
 def _bench_pose(args: argparse.Namespace) -> None:
@@ -153,10 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("--seed", type=int, default=0)
     synth.add_argument("--small", action="store_true", help="3 ACLR patients x 4 weeks + 2 controls")
     synth.add_argument("--camera-hz", type=float, default=8.0)
+    synth.add_argument("--family", choices=("tuning", "held_out"), default="tuning", help="docs/methods.md")
     synth.set_defaults(handler=_synth)
 
-    bench = sub.add_parser("bench", help="paper vs default on a seeded cohort of the paper's size")
-    bench.add_argument("--seed", type=int, default=2018)
+    bench = sub.add_parser("bench", help="paper vs default on both synthetic families, against the truth")
+    bench.add_argument("--family", choices=("tuning", "held_out"), nargs="+", default=["tuning", "held_out"])
     bench.add_argument("--small", action="store_true")
     bench.add_argument("--camera-hz", type=float, nargs="+", default=[8.0, 30.0])
     bench.set_defaults(handler=_bench)
