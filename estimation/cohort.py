@@ -1,8 +1,8 @@
 """A cohort folder to the paper's Table I and progress trends, by one method.
 
-When the method's force model can be fitted (``Method.fits_machine``), the machine's friction
-and moving-mass fraction are fitted leave-one-patient-out and the output says so: each
-patient's trials use parameters fitted on the force plates of all *other* patients.
+When the method's force model can be fitted (``Method.fits_machine``), the machine and camera
+calibration (:mod:`estimation.calibrate`) is fitted leave-one-patient-out and the output says
+so: each patient's trials use parameters fitted on the sensors of all *other* patients.
 """
 
 from __future__ import annotations
@@ -11,24 +11,18 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from . import __version__
+from .calibrate import Instrumented, leave_one_patient_out
 from .errors import InputError
-from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .io import CohortBundle, TrialData, load_bundle, read_cohort
 from .kinematics import Kinematics
 from .machine import Machine
 from .methods import get_method
 from .pipeline import estimate_kinematics
 from .result import Measured, build_result, measure
-from .scoring import nrmse
 from .summary import TrialSummary, cohort_trends, table_one
 
 RESULT_FORMAT = "aclpress-cohort-result/1"
-#: A trial whose camera force under the stored machine misses its force plate by more than
-#: this NRMSE is a failed track, not information about friction: it stays out of the fit.
-FIT_SCREEN_NRMSE = 0.5
 
 
 @dataclass
@@ -48,51 +42,24 @@ class CohortTrial:
     def patient(self) -> str:
         return self.bundle.patient
 
-    def fit_sample(self) -> FitSample | None:
-        """This trial's kinematics beside its plate force, when it has both and both masses."""
-        if self.kinematics is None or self.measured is None or self.measured.force_n is None:
+    def instrumented(self) -> Instrumented | None:
+        """This trial's track beside its encoder and plate, when it has both and both masses."""
+        measured, t = self.measured, self.data.trial if self.data else None
+        if self.kinematics is None or measured is None or measured.force_n is None or measured.displacement_m is None:
             return None
-        t = self.data.trial
-        if t.patient_mass_kg is None or t.weight_mass_kg is None:
+        if t.patient_mass_kg is None or t.weight_mass_kg is None or measured.peak_force_n is None:
             return None
-        track = self.kinematics.track
-        return FitSample(
-            track.acceleration_mps2, track.velocity_mps, self.measured.force_n, t.patient_mass_kg, t.weight_mass_kg
+        return Instrumented(
+            self.patient,
+            t.machine,
+            self.kinematics.track,
+            measured.displacement_m,
+            measured.force_n,
+            measured.peak_force_n,
+            t.patient_mass_kg,
+            t.weight_mass_kg,
+            t.align_clocks,
         )
-
-
-def _plausible(sample: FitSample, machine: Machine) -> bool:
-    predicted = machine_force(
-        sample.acceleration,
-        sample.velocity,
-        machine=machine,
-        patient_mass_kg=sample.patient_mass_kg,
-        weight_mass_kg=sample.weight_mass_kg,
-    )
-    error = nrmse(predicted, sample.measured_force_n)
-    return error is not None and error < FIT_SCREEN_NRMSE
-
-
-def leave_one_patient_out(trials: list[CohortTrial]) -> dict[str, Machine]:
-    """Per patient, the machine fitted on every other patient's force-plate trials."""
-    per_patient: dict[str, NormalEquations] = {}
-    for trial in trials:
-        sample = trial.fit_sample()
-        if sample is None or not _plausible(sample, trial.data.trial.machine):
-            continue
-        equations = normal_equations(sample, trial.data.trial.machine)
-        known = per_patient.get(trial.patient)
-        per_patient[trial.patient] = known + equations if known is not None else equations
-    if not per_patient:
-        return {}
-    total = sum(per_patient.values(), NormalEquations(np.zeros((3, 3)), np.zeros(3), 0))
-    reference = next(t.data.trial.machine for t in trials if t.data is not None)
-    fitted = {}
-    for patient in {t.patient for t in trials}:
-        rest = total - per_patient[patient] if patient in per_patient else total
-        if rest.samples >= 10:
-            fitted[patient] = solve_machine(rest, reference)
-    return fitted
 
 
 def _estimate(trial: CohortTrial, method: str) -> None:
@@ -104,21 +71,28 @@ def _estimate(trial: CohortTrial, method: str) -> None:
         trial.error = str(exc)
 
 
+_FITTED = (
+    "friction_n",
+    "viscous_ns_per_m",
+    "moving_mass_fraction",
+    "track_lag_s",
+    "track_gain",
+    "peak_gain",
+    "peak_interval_log",
+)
+
+
 def _with_fit(machine: Machine, fitted: Machine | None) -> Machine:
+    """The trial's own machine with the calibration fitted on the other patients."""
     if fitted is None:
         return machine
-    return replace(
-        machine,
-        friction_n=fitted.friction_n,
-        viscous_ns_per_m=fitted.viscous_ns_per_m,
-        moving_mass_fraction=fitted.moving_mass_fraction,
-    )
+    return replace(machine, **{k: getattr(fitted, k) for k in _FITTED})
 
 
 def _fit_document(fitted: dict[str, Machine]) -> dict[str, Any] | None:
     if not fitted:
         return None
-    keys = ("friction_n", "viscous_ns_per_m", "moving_mass_fraction")
+    keys = _FITTED
     return {
         "mode": "leave-one-patient-out",
         "patients": {p: {k: getattr(m, k) for k in keys} for p, m in sorted(fitted.items())},
@@ -128,13 +102,16 @@ def _fit_document(fitted: dict[str, Machine]) -> dict[str, Any] | None:
 def estimate_cohort(
     folder: Path | str, *, method: str = "default", fit_machine: bool = True
 ) -> tuple[list[dict[str, Any]], list[CohortTrial]]:
-    """The patients of ``cohort.json`` and every trial with its result or its error (what :func:`run_cohort` sums up)."""
+    """The patients of ``cohort.json`` and every trial with its result or error (what :func:`run_cohort` sums up)."""
     chosen = get_method(method)
     patients, bundles = read_cohort(Path(folder))
     trials = [CohortTrial(b) for b in bundles]
     for trial in trials:
         _estimate(trial, chosen.name)
-    fitted = leave_one_patient_out(trials) if chosen.fits_machine and fit_machine else {}
+    fitted = {}
+    if chosen.fits_machine and fit_machine:
+        samples = [s for s in (t.instrumented() for t in trials) if s is not None]
+        fitted = leave_one_patient_out(samples, {t.patient for t in trials})
     for trial in trials:
         if trial.kinematics is not None:
             trial.fitted = fitted.get(trial.patient)

@@ -15,6 +15,21 @@ used only by the ``default`` method:
 ``moving_mass_fraction``
     Fraction of the patient's mass that moves with the sled (the legs rotate about
     the fixed feet, so not all of the body accelerates with the sled).
+
+Three more describe how the camera's view of this machine relates to its sensors; they are
+fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) and used by the
+``default`` method only:
+
+``track_lag_s``
+    How long the hips lag the sled (soft tissue follows the seat): the track is advanced by it.
+``track_gain``
+    Sled travel per metre of hip travel (soft tissue: the hips move a little less than the seat).
+``peak_gain``
+    Factor on the dynamic part of the estimated peak force (above the force at rest): the
+    smoothed track's acceleration peaks are attenuated.
+``peak_interval_log``
+    ``(low, high)``: the 2.5 and 97.5 % quantiles of ``log(measured / estimated peak)``, the
+    95 % interval of a trial's peak force.
 """
 
 from __future__ import annotations
@@ -39,6 +54,10 @@ class Machine:
     friction_n: float = 0.0
     viscous_ns_per_m: float = 0.0
     moving_mass_fraction: float = 1.0
+    track_lag_s: float = 0.0
+    track_gain: float = 1.0
+    peak_gain: float = 1.0
+    peak_interval_log: tuple[float, float] | None = None
 
     @property
     def alpha(self) -> float:

@@ -7,12 +7,13 @@ they score it and never enter it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from . import __version__
+from .calibrate import force_at_rest, interior_peak
 from .io import TrialData
 from .kinematics import Kinematics
 from .machine import Machine
@@ -73,6 +74,35 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
         inside = (fp_t >= grid[0] + offset) & (fp_t <= grid[-1] + offset)
         peak = float(np.max(fp_f[inside])) if inside.any() else None
     return Measured(offset, displacement, force, peak, reps)
+
+
+def corrected_track(track: Track, machine: Machine) -> Track:
+    """The camera track advanced by ``machine.track_lag_s`` and scaled by ``machine.track_gain``: the sled's."""
+    lag, gain = machine.track_lag_s, machine.track_gain
+    if lag == 0.0 and gain == 1.0:
+        return track
+    t = track.time_s
+    values = [track.displacement_m, track.smoothed_m, track.velocity_mps, track.acceleration_mps2]
+    return Track(t, *(gain * np.interp(t + lag, t, v) for v in values))
+
+
+def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
+    """The estimated peak plate force, its calibrated correction and, where calibrated, its 95 % interval.
+
+    The dynamic part (above the force at rest) is scaled by ``machine.peak_gain``, fitted on
+    other patients' force plates (:mod:`estimation.calibrate`); 1 for an uncalibrated machine.
+    """
+    if force is None:
+        return {"estimated": None}
+    peak = interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)
+    if machine.peak_gain != 1.0:
+        rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
+        peak = rest + machine.peak_gain * (peak - rest)
+    block: dict[str, Any] = {"estimated": peak}
+    if machine.peak_interval_log is not None:
+        low, high = machine.peak_interval_log
+        block["interval"] = [peak * math.exp(low), peak * math.exp(high)]
+    return block
 
 
 def _series(values: np.ndarray | None, digits: int) -> list[float | None] | None:
@@ -156,6 +186,7 @@ def build_result(
     """
     machine = machine or data.trial.machine
     method = get_method(kin.method)
+    kin = replace(kin, track=corrected_track(kin.track, machine))
     track = kin.track
     force = estimate_force(kin, data, machine=machine)
     measured = measured if measured is not None else measure(kin, data)
@@ -183,10 +214,7 @@ def build_result(
             "measured": reps_meas,
             "incomplete": sum(not r["counted"] for r in repetitions),
         },
-        "peak_force_n": {
-            "estimated": float(np.max(force)) if force is not None else None,
-            "measured": measured.peak_force_n if measured else None,
-        },
+        "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
         "clock_offset_s": measured.clock_offset_s if measured else None,
         "accuracy": _accuracy(kin, force, meas_x, meas_f, reps_est, reps_meas),
         "quality": {

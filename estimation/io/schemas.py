@@ -67,6 +67,24 @@ MACHINE_SCHEMA: dict[str, Any] = {
             }
             for key in ("alpha_deg", "beta_deg")
         },
+        "track_lag_s": {
+            **_NUMBER,
+            "minimum": -0.5,
+            "maximum": 0.5,
+            "x-message": {"type": _FINITE["x-message"], "*": "must be between -0.5 and 0.5 s, got {value}"},
+        },
+        "track_gain": {
+            **_NUMBER,
+            "minimum": 0.5,
+            "maximum": 1.5,
+            "x-message": {"type": _FINITE["x-message"], "*": "must be between 0.5 and 1.5, got {value}"},
+        },
+        "peak_gain": {
+            **_NUMBER,
+            "minimum": 0,
+            "maximum": 3,
+            "x-message": {"type": _FINITE["x-message"], "*": "must be between 0 and 3, got {value}"},
+        },
         "moving_mass_fraction": {
             **_NUMBER,
             "minimum": 0,

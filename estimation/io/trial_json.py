@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..errors import InputError
@@ -76,8 +76,7 @@ def machine_from_dict(
     if block is None:
         return machine
     check(block, MACHINE_SCHEMA, file=file, prefix="machine")
-    known = {f.name for f in fields(Machine)}
-    changes = {k: (v if k == "name" else float(v)) for k, v in block.items() if k in known}
+    changes = {k: (v if k == "name" else float(v)) for k, v in block.items() if k in MACHINE_SCHEMA["properties"]}
     machine = replace(machine, **changes)
     if math.cos(machine.alpha + machine.beta) < 0.1:
         raise InputError(

@@ -23,6 +23,8 @@ class Method(ABC):
     #: Whether the method's force model has parameters that trials with a force plate can fit
     #: (friction, moving mass): the cohort run then fits them leave-one-patient-out.
     fits_machine: ClassVar[bool] = False
+    #: How far inside the window the peak force is looked for (s): 0 takes the whole window.
+    peak_edge_s: ClassVar[float] = 0.0
 
     @abstractmethod
     def track(self, data: TrialData, window: tuple[float, float]) -> TrackEstimate:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..calibrate import PEAK_EDGE_S
 from ..displacement import merge_rail_fits, rail_displacement
 from ..force import machine_force
 from ..geometry import undistort_points
@@ -30,6 +31,7 @@ COUNT_HYSTERESIS_M = 0.0
 class DefaultMethod(Method):
     name = "default"
     fits_machine = True
+    peak_edge_s = PEAK_EDGE_S
 
     def track(self, data: TrialData, window: tuple[float, float]) -> TrackEstimate:
         """Rail-line fit per keypoint (each hip on its own for ``hip_mid``), merged, then the P-spline.

@@ -89,9 +89,8 @@ def print_report(report: dict[str, object]) -> None:
     for key in METRICS:
         p, d = paper["table1"][key], default["table1"][key]
         ratio = (100 - d) / (100 - p) if p is not None and d is not None and p < 100 else None
-        print(
-            f"{key:28s} {PUBLISHED[key]:9.1f} {_fmt(p)} {_fmt(d)} {_fmt(ratio, 9) if ratio is None else f'{ratio:9.2f}'}"
-        )
+        ratio_text = _fmt(None, 9) if ratio is None else f"{ratio:9.2f}"
+        print(f"{key:28s} {PUBLISHED[key]:9.1f} {_fmt(p)} {_fmt(d)} {ratio_text}")
     for method in ("paper", "default"):
         peak = report[method]["peak_force"]
         coverage = peak["interval_coverage_pct"]

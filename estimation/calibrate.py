@@ -1,0 +1,173 @@
+"""What a clinic's instrumented trials teach about its machine and its camera, leave-one-patient-out.
+
+From the trials that carry an encoder and a force plate, for each patient, using only the
+*other* patients' trials (a patient's own sensors never enter their estimates):
+
+1. ``track_lag_s``: the median delay of the camera track behind the encoder, by
+   :func:`estimation.scoring.estimate_clock_offset`, over the trials whose clocks are shared
+   (no ``align_clocks``). Hips on soft tissue follow the seat late.
+   ``track_gain``: the least-squares scale from the advanced camera track to the encoder's
+   travel (mean-removed), ``sum cov / sum var`` over trials. Soft tissue also travels a little
+   less than the seat; a lens or calibration error scales the same way.
+2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
+   scaled by that gain, each trial screened by its force NRMSE under the stored machine.
+3. ``peak_gain``: the factor on the dynamic part of the estimated peak force (above the force
+   at rest) that best matches the plates' peaks (least squares through the origin); and
+   ``peak_interval_log``, the 2.5 and 97.5 % quantiles of the remaining ``log(measured /
+   estimated)``: the 95 % interval of a trial's peak, calibrated on the same trials.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
+from .machine import Machine
+from .scoring import estimate_clock_offset, nrmse
+from .smoothing import Track
+
+#: A trial whose camera force under the stored machine misses its force plate by more than
+#: this NRMSE is a failed track, not information about friction: it stays out of the fit.
+FIT_SCREEN_NRMSE = 0.5
+#: The spline's second derivative is poorly held by data in its outermost knot spans: the peak
+#: is looked for this far inside the window (two knot spacings of the default smoother).
+PEAK_EDGE_S = 0.4
+
+
+@dataclass(frozen=True)
+class Instrumented:
+    """One trial with encoder and force plate: its camera track and its sensors on the track's grid."""
+
+    patient: str
+    machine: Machine
+    track: Track
+    displacement_m: np.ndarray
+    force_n: np.ndarray
+    peak_force_n: float
+    patient_mass_kg: float
+    weight_mass_kg: float
+    #: Whether the sensors' clock differs from the camera's (then the lag cannot be seen).
+    align_clocks: bool = False
+
+    def lag_s(self) -> float | None:
+        """How long the camera track lags the encoder, on a trial whose clocks are shared."""
+        if self.align_clocks:
+            return None
+        t, x = self.track.time_s, self.track.displacement_m
+        ok = np.isfinite(self.displacement_m)
+        if ok.sum() < 20:
+            return None
+        return -estimate_clock_offset(t, x, t[ok], self.displacement_m[ok], max_offset_s=0.5)
+
+    def advanced(self, lag: float) -> Instrumented:
+        t = self.track
+        values = [t.displacement_m, t.smoothed_m, t.velocity_mps, t.acceleration_mps2]
+        track = Track(t.time_s, *(np.interp(t.time_s + lag, t.time_s, v) for v in values))
+        return replace(self, track=track)
+
+
+def _scaled(sample: Instrumented, gain: float) -> FitSample:
+    t = sample.track
+    return FitSample(
+        gain * t.acceleration_mps2, gain * t.velocity_mps, sample.force_n, sample.patient_mass_kg, sample.weight_mass_kg
+    )
+
+
+def _force(sample: Instrumented, machine: Machine, gain: float) -> np.ndarray:
+    t = sample.track
+    return machine_force(
+        gain * t.acceleration_mps2,
+        gain * t.velocity_mps,
+        machine=machine,
+        patient_mass_kg=sample.patient_mass_kg,
+        weight_mass_kg=sample.weight_mass_kg,
+    )
+
+
+def force_at_rest(machine: Machine, patient_mass_kg: float, weight_mass_kg: float) -> float:
+    """The plate force of the complete model with the sled still: the static part of any peak."""
+    zero = np.zeros(1)
+    return float(
+        machine_force(zero, zero, machine=machine, patient_mass_kg=patient_mass_kg, weight_mass_kg=weight_mass_kg)[0]
+    )
+
+
+def interior_peak(time_s: np.ndarray, force_n: np.ndarray, edge_s: float = PEAK_EDGE_S) -> float:
+    """The largest force at least ``edge_s`` inside the series (all of it if shorter)."""
+    inside = (time_s >= time_s[0] + edge_s) & (time_s <= time_s[-1] - edge_s)
+    return float(np.nanmax(force_n[inside] if inside.sum() >= 3 else force_n))
+
+
+def _gain_terms(sample: Instrumented) -> tuple[float, float]:
+    ok = np.isfinite(sample.displacement_m) & np.isfinite(sample.track.displacement_m)
+    x = sample.track.displacement_m[ok] - sample.track.displacement_m[ok].mean()
+    y = sample.displacement_m[ok] - sample.displacement_m[ok].mean()
+    return float(x @ y), float(x @ x)
+
+
+def _machine_for(others: list[Instrumented], reference: Machine, gain: float) -> Machine | None:
+    total = NormalEquations(np.zeros((3, 3)), np.zeros(3), 0)
+    for sample in others:
+        fit = _scaled(sample, gain)
+        error = nrmse(_force(sample, sample.machine, gain), sample.force_n)
+        if error is not None and error < FIT_SCREEN_NRMSE:
+            total = total + normal_equations(fit, sample.machine)
+    return solve_machine(total, replace(reference, track_gain=gain)) if total.samples >= 10 else None
+
+
+def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tuple[float, tuple[float, float]] | None:
+    """The peak gain and the log-ratio quantiles of the corrected peaks, over ``others``."""
+    rest, estimated, measured = [], [], []
+    for sample in others:
+        rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
+        estimated.append(interior_peak(sample.track.time_s, _force(sample, machine, gain)))
+        measured.append(sample.peak_force_n)
+    rest, estimated, measured = map(np.asarray, (rest, estimated, measured))
+    dynamic = estimated - rest
+    if dynamic.size < 5 or dynamic @ dynamic <= 0:
+        return None
+    peak_gain = float(np.clip(dynamic @ (measured - rest) / (dynamic @ dynamic), 0.0, 3.0))
+    ratio = np.log(measured / (rest + peak_gain * dynamic))
+    low, high = np.quantile(ratio[np.isfinite(ratio)], [0.025, 0.975])
+    return peak_gain, (float(low), float(high))
+
+
+def _lags(samples: list[Instrumented], patients: set[str]) -> dict[str, float]:
+    found = [(s.patient, s.lag_s()) for s in samples]
+    return {
+        p: float(np.median(others)) if (others := [lag for q, lag in found if q != p and lag is not None]) else 0.0
+        for p in patients
+    }
+
+
+def leave_one_patient_out(samples: list[Instrumented], patients: set[str]) -> dict[str, Machine]:
+    """Per patient, the machine and camera calibration fitted on every other patient's instrumented trials."""
+    if not samples:
+        return {}
+    lags = _lags(samples, patients)
+    fitted = {}
+    for patient in patients:
+        others = [s.advanced(lags[patient]) for s in samples if s.patient != patient]
+        machine = _fit_others(others, lags[patient])
+        if machine is not None:
+            fitted[patient] = machine
+    return fitted
+
+
+def _fit_others(others: list[Instrumented], lag: float) -> Machine | None:
+    """The calibration from ``others`` (tracks already advanced by ``lag``)."""
+    if not others:
+        return None
+    cov, var = np.sum([_gain_terms(s) for s in others], axis=0)
+    if var <= 0:
+        return None
+    gain = float(np.clip(cov / var, 0.5, 1.5))
+    machine = _machine_for(others, replace(others[0].machine, track_lag_s=lag), gain)
+    if machine is None:
+        return None
+    peak = _peak_terms(others, machine, gain)
+    if peak is not None:
+        machine = replace(machine, peak_gain=peak[0], peak_interval_log=peak[1])
+    return machine
