@@ -83,7 +83,7 @@ def corrected_track(track: Track, machine: Machine) -> Track:
         return track
     t = track.time_s
     values = [track.displacement_m, track.smoothed_m, track.velocity_mps, track.acceleration_mps2]
-    return Track(t, *(gain * np.interp(t + lag, t, v) for v in values))
+    return Track(t, *(gain * np.interp(t + lag, t, v) for v in values), gain * track.standard_error_m)
 
 
 def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
@@ -192,7 +192,7 @@ def build_result(
     measured = measured if measured is not None else measure(kin, data)
     meas_x = measured.displacement_m if measured is not None else None
     meas_f = measured.force_n if measured is not None else None
-    reps_est = method.count(track.smoothed_m)
+    reps_est = method.count(track)
     reps_meas = measured.repetitions if measured is not None else None
     repetitions = _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg)
     result = {

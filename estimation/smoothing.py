@@ -38,6 +38,9 @@ class Track:
     smoothed_m: np.ndarray
     velocity_mps: np.ndarray
     acceleration_mps2: np.ndarray
+    #: Typical standard error of the smoothed position (m): the residual scale times the root of
+    #: the average leverage, ``sigma sqrt(dof / n)``; 0 where the smoother gives none.
+    standard_error_m: float = 0.0
 
 
 def uniform_grid(start: float, end: float, step: float) -> np.ndarray:
@@ -83,7 +86,7 @@ def _penalty(count: int, order: int) -> np.ndarray:
     return difference.T @ difference
 
 
-def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float]:
+def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
 
     With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
@@ -114,7 +117,8 @@ def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndar
     found = minimize_scalar(score, bounds=(max(start - 1.0, -8.0), min(start + 1.0, 4.0)), method="bounded")
     log_lam = float(found.x) if found.fun <= min(scores) else start
     lam = 10.0**log_lam
-    return vectors @ (projected / (1.0 + lam * mu)), lam
+    dof = float(np.sum(1.0 / (1.0 + lam * mu)))
+    return vectors @ (projected / (1.0 + lam * mu)), lam, dof
 
 
 def spline_track(
@@ -158,7 +162,8 @@ def spline_track(
     Returns
     -------
     Track
-        ``displacement_m`` and ``smoothed_m`` are both the spline (it is the estimate).
+        ``displacement_m`` and ``smoothed_m`` are both the spline (it is the estimate);
+        ``standard_error_m`` its typical standard error.
     """
     ok = np.isfinite(position) & (information > 0)
     t, y = times[ok], position[ok]
@@ -168,7 +173,8 @@ def spline_track(
     knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
     basis = BSpline.design_matrix(t, knots, 3).toarray()
     penalty = _penalty(basis.shape[1], penalty_order)
-    coefficients, lam = _gcv_solve(basis, y, w, penalty)
+    coefficients, lam, dof = _gcv_solve(basis, y, w, penalty)
+    scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
     for _ in range(robust_rounds):
         standardised = (y - basis @ coefficients) * np.sqrt(w)
         scale = median_abs_deviation(standardised, scale="normal") + 1e-12
@@ -182,4 +188,5 @@ def spline_track(
     # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort).
     zero = float(np.mean(spline(np.linspace(zero_at, zero_at + 0.5, 11)))) if zero_at is not None else 0.0
     value = spline(grid) - zero
-    return Track(grid, value, value, spline.derivative(1)(grid), spline.derivative(2)(grid))
+    error = float(scale * np.sqrt(dof / y.size))
+    return Track(grid, value, value, spline.derivative(1)(grid), spline.derivative(2)(grid), error)

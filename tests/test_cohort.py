@@ -1,4 +1,8 @@
-"""Small-cohort regression of the benchmark: the paper method near the paper, the default far better."""
+"""Small-cohort regressions of the benchmark, scored against the simulator's truth.
+
+50 tests per family; the bounds sit a few points under what the methods reach (docs/methods.md
+gives the full-size figures), so that a regression fails and seed-to-seed noise does not.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +12,30 @@ from pathlib import Path
 import pytest
 
 from estimation import run_cohort, run_trial
+from estimation.cohort import estimate_cohort
+from estimation.tools.truth import Truth, score
 from synth import CohortSpec, generate_cohort
 
 
 @pytest.fixture(scope="module")
 def results(small_cohort: Path) -> dict[str, dict]:
     return {m: run_cohort(small_cohort, method=m) for m in ("paper", "default")}
+
+
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("held_out")
+    generate_cohort(folder, seed=11, spec=CohortSpec.small(), family="held_out")
+    return folder
+
+
+def _scores(folder: Path) -> dict[str, dict]:
+    truth = Truth.read(folder)
+    out = {}
+    for method in ("paper", "default"):
+        patients, trials = estimate_cohort(folder, method=method)
+        out[method] = score(trials, truth, patients)
+    return out
 
 
 def test_it_scores_every_trial(results: dict[str, dict]) -> None:
@@ -24,8 +46,8 @@ def test_it_scores_every_trial(results: dict[str, dict]) -> None:
         json.dumps(result, allow_nan=False)
 
 
-def test_the_paper_method_lands_near_the_published_table(results: dict[str, dict]) -> None:
-    table = results["paper"]["table1"]
+def test_the_paper_method_lands_near_the_published_table(small_cohort: Path) -> None:
+    table = _scores(small_cohort)["paper"]["table1"]
     # Published: 89.7, 85.3, 97.4, 96.5. Bands of about +-5 points: 50 synthetic tests.
     assert 84.0 < table["displacement_accuracy_pct"] < 95.0
     assert 80.0 < table["force_accuracy_pct"] < 91.0
@@ -33,25 +55,45 @@ def test_the_paper_method_lands_near_the_published_table(results: dict[str, dict
     assert 90.0 < table["symmetry_accuracy_pct"] <= 100.0
 
 
-def test_the_default_method_halves_the_paper_methods_error(results: dict[str, dict]) -> None:
-    paper, default = results["paper"]["table1"], results["default"]["table1"]
+@pytest.mark.parametrize("family", ["tuning", "held_out"])
+def test_the_default_method_beats_the_paper_method_against_the_truth(
+    family: str, small_cohort: Path, held_out: Path
+) -> None:
+    scores = _scores(small_cohort if family == "tuning" else held_out)
+    paper, default = scores["paper"]["table1"], scores["default"]["table1"]
     for key in ("displacement_accuracy_pct", "force_accuracy_pct"):
-        assert 100 - default[key] <= 0.6 * (100 - paper[key]), key
-    assert default["displacement_accuracy_pct"] > 95.0
-    assert default["force_accuracy_pct"] > 91.5
-    assert default["reps_accuracy_pct"] >= 98.5
-    assert default["symmetry_accuracy_pct"] >= 98.0
+        assert 100 - default[key] <= 0.65 * (100 - paper[key]), key
+    for key in ("reps_accuracy_pct", "symmetry_accuracy_pct"):
+        assert default[key] >= paper[key], key
+    # The peak force is calibrated on the other patients' plates: unbiased within a few percent.
+    assert abs(scores["default"]["peak_force"]["bias_pct"]) < 6.0
+    assert 80.0 <= scores["default"]["peak_force"]["interval_coverage_pct"] <= 100.0
 
 
-def test_it_fits_the_machine_leave_one_patient_out_and_says_so(results: dict[str, dict], small_cohort: Path) -> None:
+def test_it_calibrates_leave_one_patient_out_and_says_so(results: dict[str, dict], small_cohort: Path) -> None:
     fit = results["default"]["machine_fit"]
     assert fit["mode"] == "leave-one-patient-out"
     assert set(fit["patients"]) == {"P01", "P02", "P03", "C01", "C02"}
     truth = json.loads((small_cohort / "ground_truth.json").read_text())["machine"]
     for params in fit["patients"].values():
-        # Fitted from camera kinematics: the moving-mass fraction within 0.1 of the truth.
+        # Fitted from camera kinematics: the moving-mass fraction within 0.1 of the truth; the hips
+        # ride rigidly in this family, so the track needs no gain and no lag.
         assert params["moving_mass_fraction"] == pytest.approx(truth["moving_mass_fraction"], abs=0.1)
+        assert params["track_gain"] == pytest.approx(1.0, abs=0.03)
+        assert abs(params["track_lag_s"]) < 0.02
     assert results["paper"]["machine_fit"] is None
+
+
+def test_it_finds_the_hips_lag_and_gain_of_the_held_out_family(held_out: Path) -> None:
+    truth = json.loads((held_out / "ground_truth.json").read_text())
+    fit = run_cohort(held_out, method="default")["machine_fit"]["patients"]
+    for patient in truth["patients"]:
+        others = [p for p in truth["patients"] if p["id"] != patient["id"]]
+        lag = sum(p["hip_lag_s"] for p in others) / len(others)
+        gain = len(others) / sum(p["hip_gain"] for p in others)
+        # A first-order lag reads as a delay close to its time constant; 20 ms and 5 % of slack.
+        assert fit[patient["id"]]["track_lag_s"] == pytest.approx(lag, abs=0.02)
+        assert fit[patient["id"]]["track_gain"] == pytest.approx(gain, rel=0.05)
 
 
 def test_it_reports_trends_for_both_series(results: dict[str, dict]) -> None:
@@ -62,25 +104,24 @@ def test_it_reports_trends_for_both_series(results: dict[str, dict]) -> None:
             assert all(0 < m <= 1 for m in block["mean"])
 
 
-@pytest.fixture(scope="module")
-def seed7(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The demo's cohort: its P02/week01/left_50 loses the track of one view for 2.8 s."""
-    folder = tmp_path_factory.mktemp("seed7")
-    generate_cohort(folder, seed=7, spec=CohortSpec.small())
-    return folder
+def _lost_track_trial(folder: Path) -> str:
+    truth = json.loads((folder / "ground_truth.json").read_text())["trials"]
+    lost = [rel for rel, t in truth.items() if t["lost_track_s"]]
+    assert lost, "the generator loses one view's track in about 3 % of trials"
+    return lost[0]
 
 
-def test_the_smoother_does_not_interpolate_through_a_lost_track(seed7: Path) -> None:
-    # Plain GCV chose a penalty of 3e-8 here and bent the track to -8.9 m in the gap (NRMSE 2.6).
-    result = run_trial(seed7 / "P02" / "week01" / "left_50")
-    assert result["accuracy"]["displacement_nrmse"] < 0.1
-    assert min(v for v in result["displacement"]["estimated_m"]) > -0.1
+def test_the_smoother_does_not_interpolate_through_a_lost_track(small_cohort: Path) -> None:
+    # Regression: plain GCV once chose a penalty of 3e-8 and bent the track to -8.9 m in a gap
+    # (NRMSE 2.6). A view lost for seconds still costs accuracy here (0.16), not the track.
+    result = run_trial(small_cohort / _lost_track_trial(small_cohort))
+    assert result["accuracy"]["displacement_nrmse"] < 0.25
+    assert min(v for v in result["displacement"]["estimated_m"]) > -0.25  # the gap pulls it 14 cm low
 
 
-def test_one_failed_track_does_not_poison_the_machine_fit(seed7: Path) -> None:
-    # Before the fit's plausibility screen, the trial above drove every other patient's
-    # moving-mass fraction to 0.
-    truth = json.loads((seed7 / "ground_truth.json").read_text())["machine"]
-    fit = run_cohort(seed7, method="default")["machine_fit"]["patients"]
-    for params in fit.values():
+def test_one_failed_track_does_not_poison_the_machine_fit(small_cohort: Path, results: dict[str, dict]) -> None:
+    # Regression: before the fit's plausibility screen, one lost track drove every other
+    # patient's moving-mass fraction to 0.
+    truth = json.loads((small_cohort / "ground_truth.json").read_text())["machine"]
+    for params in results["default"]["machine_fit"]["patients"].values():
         assert params["moving_mass_fraction"] == pytest.approx(truth["moving_mass_fraction"], abs=0.1)

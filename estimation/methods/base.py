@@ -35,5 +35,5 @@ class Method(ABC):
         """Foot-plate force (N) on the track's grid."""
 
     @abstractmethod
-    def count(self, displacement: np.ndarray) -> int:
-        """Repetitions in a displacement series over the window."""
+    def count(self, track: Track) -> int:
+        """Repetitions over the window, estimating the machine's count (:mod:`estimation.repetitions`)."""

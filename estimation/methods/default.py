@@ -22,10 +22,13 @@ from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
 from .base import Method
 
-#: Half-width of the band around the mean that a crossing must clear on the estimated track
-#: (metres): the smoothed track's own noise is not a repetition. Chosen on the tuning family
-#: (docs/methods.md).
-COUNT_HYSTERESIS_M = 0.0
+#: Half-width of the band around the mean that a crossing must clear, in standard errors of the
+#: smoothed track: its own noise is not a repetition. Chosen on the tuning family (docs/methods.md):
+#: 0 and 1 count alike there, 2 misses 3 of 50 more.
+COUNT_BAND_SE = 1.0
+#: ... and at least this much (m): a camera 4 m away does not resolve a push of a centimetre,
+#: and a still sled's smoothed jitter must not count.
+COUNT_BAND_MIN_M = 0.005
 
 
 class DefaultMethod(Method):
@@ -72,5 +75,6 @@ class DefaultMethod(Method):
             weight_mass_kg=weight_mass_kg,
         )
 
-    def count(self, displacement: np.ndarray) -> int:
-        return count_repetitions(displacement, hysteresis_m=COUNT_HYSTERESIS_M)
+    def count(self, track: Track) -> int:
+        band = max(COUNT_BAND_SE * track.standard_error_m, COUNT_BAND_MIN_M)
+        return count_repetitions(track.smoothed_m, hysteresis_m=band)

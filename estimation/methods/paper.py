@@ -62,5 +62,5 @@ class PaperMethod(Method):
             track.acceleration_mps2, machine=machine, patient_mass_kg=patient_mass_kg, weight_mass_kg=weight_mass_kg
         )
 
-    def count(self, displacement: np.ndarray) -> int:
-        return count_repetitions(displacement)
+    def count(self, track: Track) -> int:
+        return count_repetitions(track.smoothed_m)
