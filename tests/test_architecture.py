@@ -13,7 +13,7 @@ import pytest
 from radon.complexity import cc_visit
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("estimation", "patients", "sessions", "aclpress_web", "scripts", "tests")
+PACKAGES = ("estimation", "synth", "patients", "sessions", "aclpress_web", "scripts", "tests")
 MAX_COMPLEXITY = 15
 MAX_LINES = 300
 

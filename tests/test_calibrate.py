@@ -1,0 +1,85 @@
+"""The calibration from other patients' instrumented trials, on analytic cases whose answer is known."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from estimation.calibrate import Instrumented, force_at_rest, interior_peak, leave_one_patient_out
+from estimation.force import machine_force
+from estimation.machine import Machine
+from estimation.smoothing import Track
+
+MACHINE = Machine()
+
+
+def _push_track(period: float, phase: float, step: float = 0.05) -> Track:
+    """Cosine repetitions ``x = 0.2 (1 - cos(w (t - phase)))`` with exact derivatives."""
+    t = np.arange(0.0, 35.0, step)
+    w = 2 * math.pi / period
+    x = 0.2 * (1 - np.cos(w * (t - phase)))
+    return Track(t, x, x, 0.2 * w * np.sin(w * (t - phase)), 0.2 * w**2 * np.cos(w * (t - phase)))
+
+
+def _sample(patient: str, k: int, *, lag: float, gain: float, peak_gain: float) -> Instrumented:
+    """A trial whose camera track lags the sled by ``lag`` and reads ``1 / gain`` of its travel."""
+    mass, weight = 60.0 + 5 * k, 20.0 + 3 * k
+    sled = _push_track(2.0 + 0.1 * k, 0.3 * k)
+    camera = _push_track(2.0 + 0.1 * k, 0.3 * k + lag)
+    camera = Track(camera.time_s, *(v / gain for v in (camera.displacement_m, camera.smoothed_m,
+                                                        camera.velocity_mps, camera.acceleration_mps2)))  # fmt: skip
+    force = machine_force(
+        sled.acceleration_mps2, sled.velocity_mps, machine=MACHINE, patient_mass_kg=mass, weight_mass_kg=weight
+    )
+    rest = force_at_rest(MACHINE, mass, weight)
+    # The plate's peak: the model's dynamic part, times ``peak_gain`` (what smoothing would have cut).
+    peak = rest + peak_gain * (interior_peak(sled.time_s, force) - rest)
+    return Instrumented(patient, MACHINE, camera, sled.displacement_m, force, peak, mass, weight)
+
+
+def test_the_force_at_rest_is_the_stack_and_the_body_along_the_rail() -> None:
+    rest = force_at_rest(MACHINE, 78.0, 39.0)
+    # The stack through the 2:1 pulleys plus sled and body along a 15-degree rail, over cos(35 deg).
+    expected = (2.0 * 39.0 * 9.80665 + (78.0 + 32.0) * 9.80665 * math.sin(math.radians(15))) / math.cos(
+        math.radians(35)
+    )
+    assert rest == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_interior_peak_skips_the_outermost_knot_spans() -> None:
+    t = np.arange(0.0, 10.0, 0.05)
+    force = np.full(t.size, 500.0)
+    force[0], force[-1], force[100] = 9e9, 9e9, 800.0  # edge spikes a spline's ends can make
+    assert interior_peak(t, force) == 800.0
+    assert interior_peak(t, force, edge_s=0.0) == 9e9
+
+
+def test_it_recovers_a_known_lag_gain_and_peak_gain_from_the_other_patients() -> None:
+    samples = [_sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25) for p in range(4) for k in range(3)]
+    fitted = leave_one_patient_out(samples, {"P0", "P1", "P2", "P3"})
+    for machine in fitted.values():
+        # Exact data on a 50-ms grid: the lag to the cross-correlation's refinement (1 ms), the
+        # gain to the interpolation of the advanced track (0.5 %).
+        assert machine.track_lag_s == pytest.approx(0.06, abs=0.002)
+        assert machine.track_gain == pytest.approx(1.0 / 0.9, rel=0.005)
+        assert machine.peak_gain == pytest.approx(1.25, rel=0.03)
+        low, high = machine.peak_interval_log
+        assert low <= 0.0 <= high and high - low < 0.1
+
+
+def _scrambled(sample: Instrumented) -> Instrumented:
+    """The same trial with nonsense sensors: reversed encoder, tripled and reversed plate."""
+    return replace(
+        sample, displacement_m=sample.displacement_m[::-1], force_n=3.0 * sample.force_n[::-1], peak_force_n=1.0
+    )
+
+
+def test_a_patients_own_trials_never_enter_their_calibration() -> None:
+    samples = [_sample(f"P{p}", k, lag=0.06, gain=1.1, peak_gain=1.2) for p in range(3) for k in range(3)]
+    before = leave_one_patient_out(samples, {"P0", "P1", "P2"})
+    after = leave_one_patient_out([_scrambled(s) if s.patient == "P0" else s for s in samples], {"P0", "P1", "P2"})
+    assert after["P0"] == before["P0"]  # bit for bit: P0's sensors are not read for P0
+    assert after["P1"] != before["P1"]  # while they do teach the other patients

@@ -1,0 +1,78 @@
+"""The simulator stands apart from the estimator, and no trial's own sensors change its estimate."""
+
+from __future__ import annotations
+
+import ast
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from estimation import run_cohort, run_trial
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_synth_imports_nothing_of_the_estimator() -> None:
+    for path in (ROOT / "synth").rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        modules = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        modules += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 0]
+        assert not [m for m in modules if m.split(".")[0] == "estimation"], path.name
+
+
+def test_synth_writes_a_cohort_with_the_estimator_unimportable(tmp_path: Path) -> None:
+    code = (
+        "import sys; sys.modules['estimation'] = None\n"
+        "from synth import CohortSpec, generate_cohort\n"
+        f"generate_cohort({str(tmp_path)!r}, seed=3, spec=CohortSpec(1, 0, 1, 8.0, 2), family='held_out')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    truth = json.loads((tmp_path / "ground_truth.json").read_text())
+    assert truth["family"] == "held_out" and len(truth["trials"]) == 2
+    for record in truth["trials"].values():
+        assert record["reps"] > 5 and record["peak_force_n"] > 500
+        assert (tmp_path / record["series"]).is_file()
+
+
+def _scramble_sensors(bundle: Path, rng: np.random.Generator) -> None:
+    """Shuffle the encoder's counts and the plate's forces in time: same files, nonsense content."""
+    for name in ("encoder.csv", "force_plate.csv"):
+        lines = (bundle / name).read_text().splitlines()
+        times = [line.split(",")[0] for line in lines[1:]]
+        values = [line.split(",")[1] for line in lines[1:]]
+        shuffled = [values[k] for k in rng.permutation(len(values))]
+        (bundle / name).write_text("\n".join([lines[0], *(f"{t},{v}" for t, v in zip(times, shuffled, strict=True))]))
+
+
+def test_no_trials_own_sensors_change_its_estimate(small_cohort: Path, tmp_path: Path) -> None:
+    rel = next(iter(json.loads((small_cohort / "ground_truth.json").read_text())["trials"]))
+    bundle = tmp_path / "scrambled"
+    shutil.copytree(small_cohort / rel, bundle)
+    _scramble_sensors(bundle, np.random.default_rng(0))
+    for method in ("paper", "default"):
+        before, after = run_trial(small_cohort / rel, method=method), run_trial(bundle, method=method)
+        assert after["displacement"]["measured_m"] != before["displacement"]["measured_m"]
+        for block, key in (("displacement", "estimated_m"), ("force", "estimated_n")):
+            assert after[block][key] == before[block][key]
+        assert after["reps"]["estimated"] == before["reps"]["estimated"]
+        assert after["peak_force_n"]["estimated"] == before["peak_force_n"]["estimated"]
+
+
+def test_no_patients_own_sensors_change_their_estimates_in_a_cohort(small_cohort: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "cohort"
+    shutil.copytree(small_cohort, folder)
+    rng = np.random.default_rng(1)
+    for bundle in (folder / "P02").rglob("trial.json"):
+        _scramble_sensors(bundle.parent, rng)
+    before, after = run_cohort(small_cohort), run_cohort(folder)
+    mine = [(b, a) for b, a in zip(before["trials"], after["trials"], strict=True) if b["patient_id"] == "P02"]
+    assert mine and before["machine_fit"]["patients"]["P02"] == after["machine_fit"]["patients"]["P02"]
+    for b, a in mine:
+        assert a["reps"]["estimated"] == b["reps"]["estimated"]
+        assert a["peak_force_n"]["estimated"] == b["peak_force_n"]["estimated"]
+        assert a["peak_force_n"].get("interval") == b["peak_force_n"].get("interval")
