@@ -128,7 +128,7 @@ def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tu
     dynamic = estimated - rest
     if dynamic.size < 5 or dynamic @ dynamic <= 0:
         return None
-    peak_gain = float(np.clip(dynamic @ (measured - rest) / (dynamic @ dynamic), 0.0, 3.0))
+    peak_gain = float(np.clip(dynamic @ (measured - rest) / (dynamic @ dynamic), 0.0, 5.0))
     ratio = np.log(measured / (rest + peak_gain * dynamic))
     low, high = np.quantile(ratio[np.isfinite(ratio)], [0.025, 0.975])
     return peak_gain, (float(low), float(high))

@@ -43,6 +43,9 @@ class TrialSummary(NamedTuple):
     displacement_nrmse: float | None = None
     force_nrmse: float | None = None
     reps_error: float | None = None
+    #: The estimated peak force's 95 % interval, where the estimate carries one.
+    peak_force_low_n: float | None = None
+    peak_force_high_n: float | None = None
 
     @classmethod
     def from_result(cls, patient: Hashable, result: Mapping[str, Any]) -> TrialSummary:
@@ -60,6 +63,7 @@ class TrialSummary(NamedTuple):
             accuracy["displacement_nrmse"],
             accuracy["force_nrmse"],
             accuracy["reps_error"],
+            *(result["peak_force_n"].get("interval") or (None, None)),
         )
 
     def value(self, key: str, side: str) -> float | None:
@@ -156,12 +160,20 @@ def patient_weeks(rows: Iterable[TrialSummary], *, leg: str, load: float) -> tup
 def _week_entry(
     week: int, row: TrialSummary, pair: TrialSummary | None, leg: str, best: dict[tuple[str, str], float]
 ) -> dict[str, Any]:
-    """One week of :func:`patient_weeks`: raw and normalised values, and symmetry against ``pair``."""
+    """One week of :func:`patient_weeks`: raw and normalised values, and symmetry against ``pair``.
+
+    An estimated peak force with a 95 % interval carries it, raw and normalised, as ``interval``.
+    """
     right, left = (row, pair) if leg == "right" else (pair, row)
     entry: dict[str, Any] = {"week": week}
     for key, block in zip(TREND_KEYS, ("reps", "peak_force_n"), strict=True):
         entry[block] = {side: row.value(key, side) for side in SIDES}
         entry[key] = {side: _normalised(row.value(key, side), best[(key, side)]) for side in SIDES}
+    if row.peak_force_low_n is not None and row.peak_force_high_n is not None:
+        interval = [row.peak_force_low_n, row.peak_force_high_n]
+        best_peak = best[("peak_force_normalized", "estimated")]
+        entry["peak_force_n"]["interval"] = interval
+        entry["peak_force_normalized"]["interval"] = [v / best_peak for v in interval] if best_peak else None
     entry["symmetry_pct"] = {
         side: percent_symmetry(right.value("reps", side), left.value("reps", side)) if pair else None for side in SIDES
     }

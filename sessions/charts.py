@@ -34,7 +34,18 @@ def progress_figure(weeks: list[dict], trend: dict, key: str, title: str) -> go.
     x = [w["week"] for w in weeks]
     for side in ("estimated", "measured"):
         y = [w[key][side] for w in weeks]
-        figure.add_trace(go.Scatter(x=x, y=y, mode="markers", name=side, marker={"color": COLOURS[side], "size": 9}))
+        marker = go.Scatter(x=x, y=y, mode="markers", name=side, marker={"color": COLOURS[side], "size": 9})
+        intervals = [w[key].get("interval") for w in weeks] if side == "estimated" else []
+        if any(intervals):
+            # The 95 % interval of each week's estimated peak (where the machine is calibrated).
+            marker.error_y = {
+                "type": "data",
+                "symmetric": False,
+                "array": [(i[1] - v) if i and v is not None else None for i, v in zip(intervals, y, strict=True)],
+                "arrayminus": [(v - i[0]) if i and v is not None else None for i, v in zip(intervals, y, strict=True)],
+                "color": COLOURS[side],
+            }
+        figure.add_trace(marker)
         line = trend.get(key, {}).get(side)
         if line and x and line["slope_per_week"] is not None:  # one week has no trend
             r2 = "n/a" if line["r2"] is None else f"{line['r2']:.2f}"

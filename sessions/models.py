@@ -165,6 +165,9 @@ class EstimationRun(models.Model):
     reps_measured = models.IntegerField(null=True, blank=True)
     peak_force_estimated_n = models.FloatField(null=True, blank=True)
     peak_force_measured_n = models.FloatField(null=True, blank=True)
+    #: The estimated peak's 95 % interval, where the machine's calibration gives one.
+    peak_force_low_n = models.FloatField(null=True, blank=True)
+    peak_force_high_n = models.FloatField(null=True, blank=True)
     displacement_nrmse = models.FloatField(null=True, blank=True)
     force_nrmse = models.FloatField(null=True, blank=True)
     reps_error = models.FloatField(null=True, blank=True)
@@ -182,6 +185,7 @@ class EstimationRun(models.Model):
         self.reps_measured = result["reps"]["measured"]
         self.peak_force_estimated_n = result["peak_force_n"]["estimated"]
         self.peak_force_measured_n = result["peak_force_n"]["measured"]
+        self.peak_force_low_n, self.peak_force_high_n = result["peak_force_n"].get("interval") or (None, None)
         self.displacement_nrmse = result["accuracy"]["displacement_nrmse"]
         self.force_nrmse = result["accuracy"]["force_nrmse"]
         self.reps_error = result["accuracy"]["reps_error"]

@@ -18,36 +18,42 @@ from patients.models import Patient
 
 from .models import Trial
 
-#: The run's summary columns in :class:`estimation.TrialSummary`'s order.
-_SUMMARY_COLUMNS = (
-    "session__patient_id",
-    "session__week",
-    "leg",
-    "load_fraction_bw",
-    "current_run__reps_estimated",
-    "current_run__reps_measured",
-    "current_run__peak_force_estimated_n",
-    "current_run__peak_force_measured_n",
-    "current_run__displacement_nrmse",
-    "current_run__force_nrmse",
-    "current_run__reps_error",
-)
+#: :class:`estimation.TrialSummary`'s fields and the columns that hold them.
+_COLUMNS = {
+    "patient": "session__patient_id",
+    "week": "session__week",
+    "leg": "leg",
+    "load_fraction_bw": "load_fraction_bw",
+    "reps_estimated": "current_run__reps_estimated",
+    "reps_measured": "current_run__reps_measured",
+    "peak_force_estimated_n": "current_run__peak_force_estimated_n",
+    "peak_force_measured_n": "current_run__peak_force_measured_n",
+    "displacement_nrmse": "current_run__displacement_nrmse",
+    "force_nrmse": "current_run__force_nrmse",
+    "reps_error": "current_run__reps_error",
+    "peak_force_low_n": "current_run__peak_force_low_n",
+    "peak_force_high_n": "current_run__peak_force_high_n",
+}
+_ACCURACY = ("displacement_nrmse", "force_nrmse", "reps_error")
+_INTERVAL = ("peak_force_low_n", "peak_force_high_n")
 
 
 def _done(**filters):
     return Trial.objects.filter(status=Trial.DONE, current_run__isnull=False, **filters)
 
 
-def _summaries(queryset, *, with_accuracy: bool = True) -> list[TrialSummary]:
-    """One row per trial; without the accuracy columns where only counts and forces are read."""
-    columns = _SUMMARY_COLUMNS if with_accuracy else _SUMMARY_COLUMNS[:-3]
-    return [TrialSummary(*row) for row in queryset.values_list(*columns)]
+def _summaries(queryset, *, leave_out: tuple[str, ...] = ()) -> list[TrialSummary]:
+    """One row per trial, reading only the columns its document needs."""
+    fields = [f for f in _COLUMNS if f not in leave_out]
+    return [
+        TrialSummary(**dict(zip(fields, row, strict=True))) for row in queryset.values_list(*map(_COLUMNS.get, fields))
+    ]
 
 
 def patient_progress(patient: Patient, *, load: float = 0.5, leg: str | None = None) -> dict[str, Any]:
     """The progress document of the REST contract for one patient, load and leg."""
     leg = leg or patient.involved_leg or "left"
-    rows = _summaries(_done(session__patient=patient).order_by("session__week", "processed_at"), with_accuracy=False)
+    rows = _summaries(_done(session__patient=patient).order_by("session__week", "processed_at"), leave_out=_ACCURACY)
     weeks, trend = patient_weeks(rows, leg=leg, load=load)
     return {
         "patient": patient.pk,
@@ -83,6 +89,6 @@ def cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
     Two queries whatever the clinics' size: the trials' summary columns, and the ACLR
     patients' involved legs.
     """
-    rows = _summaries(_done(session__patient__clinic__in=clinic_ids))
+    rows = _summaries(_done(session__patient__clinic__in=clinic_ids), leave_out=_INTERVAL)
     involved = dict(Patient.objects.filter(clinic__in=clinic_ids, group="aclr").values_list("pk", "involved_leg"))
     return {"format": "aclpress-cohort-result/1", "table1": table_one(rows), "trends": cohort_trends(rows, involved)}

@@ -157,3 +157,21 @@ def test_the_audit_log_records_who_saw_what_and_only_admins_read_it(clinic_world
     ]
     assert colleague.get("/api/v1/audit/").json()["count"] == 0  # a therapist, not a clinic admin
     assert clinic_world["client"](clinic_world["outsider"]).get("/api/v1/audit/").json()["count"] == 0
+
+
+def test_a_calibrated_peaks_interval_reaches_the_progress_document_and_its_chart(clinic_world, client) -> None:
+    """Where the machine's calibration gives a 95 % interval, the API carries it and the chart draws it."""
+    patient = clinic_world["patient_a"]
+    for week in (1, 2):
+        trial = _trial(patient, week, "left", 0.5, (10, 10), (1000.0 * week, 1000.0 * week))
+        EstimationRun.objects.filter(trial=trial).update(
+            peak_force_low_n=900.0 * week, peak_force_high_n=1150.0 * week
+        )
+    owner = clinic_world["client"](clinic_world["owner"])
+    weeks = owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]
+    assert weeks[0]["peak_force_n"]["interval"] == [900.0, 1150.0]
+    # Normalised by the best week's estimate (2000 N): the interval divides alike.
+    assert weeks[0]["peak_force_normalized"]["interval"] == pytest.approx([0.45, 0.575], rel=1e-12)
+    client.force_login(clinic_world["owner"])
+    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    assert '"error_y"' in page and '"arrayminus"' in page

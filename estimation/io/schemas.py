@@ -82,8 +82,8 @@ MACHINE_SCHEMA: dict[str, Any] = {
         "peak_gain": {
             **_NUMBER,
             "minimum": 0,
-            "maximum": 3,
-            "x-message": {"type": _FINITE["x-message"], "*": "must be between 0 and 3, got {value}"},
+            "maximum": 5,
+            "x-message": {"type": _FINITE["x-message"], "*": "must be between 0 and 5, got {value}"},
         },
         "moving_mass_fraction": {
             **_NUMBER,
