@@ -11,10 +11,13 @@ From the trials that carry an encoder and a force plate, for each patient, using
    less than the seat; a lens or calibration error scales the same way.
 2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
    scaled by that gain, each trial screened by its force NRMSE under the stored machine.
-3. ``peak_gain``: the factor on the dynamic part of the estimated peak force (above the force
-   at rest) that best matches the plates' peaks (least squares through the origin); and
+3. ``peak_offset_n`` and ``peak_gain``: the straight line from the dynamic part of the
+   estimated peak force (above the force at rest) to the plates' (least squares); and
    ``peak_interval_log``, the 2.5 and 97.5 % quantiles of the remaining ``log(measured /
-   estimated)``: the 95 % interval of a trial's peak, calibrated on the same trials.
+   estimated)``: the 95 % interval of a trial's peak, calibrated on the same trials. A line
+   through the origin (a gain alone) amplified the estimate's spread with the push speed: on
+   the held-out family it read the cohort's peak-force increase as +27.5 points against a true
+   +15.5; the line reads +15.7.
 """
 
 from __future__ import annotations
@@ -117,8 +120,8 @@ def _machine_for(others: list[Instrumented], reference: Machine, gain: float) ->
     return solve_machine(total, replace(reference, track_gain=gain)) if total.samples >= 10 else None
 
 
-def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tuple[float, tuple[float, float]] | None:
-    """The peak gain and the log-ratio quantiles of the corrected peaks, over ``others``."""
+def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tuple[float, float, tuple | None] | None:
+    """The peak's offset and gain, and the log-ratio quantiles of the corrected peaks, over ``others``."""
     rest, estimated, measured = [], [], []
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
@@ -126,12 +129,17 @@ def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tu
         measured.append(sample.peak_force_n)
     rest, estimated, measured = map(np.asarray, (rest, estimated, measured))
     dynamic = estimated - rest
-    if dynamic.size < 5 or dynamic @ dynamic <= 0:
+    if dynamic.size < 5 or np.ptp(dynamic) <= 0:
         return None
-    peak_gain = float(np.clip(dynamic @ (measured - rest) / (dynamic @ dynamic), 0.0, 5.0))
-    ratio = np.log(measured / (rest + peak_gain * dynamic))
-    low, high = np.quantile(ratio[np.isfinite(ratio)], [0.025, 0.975])
-    return peak_gain, (float(low), float(high))
+    offset, peak_gain = np.linalg.lstsq(np.column_stack([np.ones_like(dynamic), dynamic]), measured - rest)[0]
+    offset, peak_gain = float(np.clip(offset, -2000.0, 2000.0)), float(np.clip(peak_gain, 0.0, 5.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.log(measured / (rest + offset + peak_gain * dynamic))
+    ratio = ratio[np.isfinite(ratio)]
+    if ratio.size < 5:
+        return offset, peak_gain, None
+    low, high = np.quantile(ratio, [0.025, 0.975])
+    return offset, peak_gain, (float(low), float(high))
 
 
 def _lags(samples: list[Instrumented], patients: set[str]) -> dict[str, float]:
@@ -169,5 +177,5 @@ def _fit_others(others: list[Instrumented], lag: float) -> Machine | None:
         return None
     peak = _peak_terms(others, machine, gain)
     if peak is not None:
-        machine = replace(machine, peak_gain=peak[0], peak_interval_log=peak[1])
+        machine = replace(machine, peak_offset_n=peak[0], peak_gain=peak[1], peak_interval_log=peak[2])
     return machine

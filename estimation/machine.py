@@ -24,9 +24,10 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     How long the hips lag the sled (soft tissue follows the seat): the track is advanced by it.
 ``track_gain``
     Sled travel per metre of hip travel (soft tissue: the hips move a little less than the seat).
-``peak_gain``
-    Factor on the dynamic part of the estimated peak force (above the force at rest): the
-    smoothed track's acceleration peaks are attenuated.
+``peak_gain``, ``peak_offset_n``
+    The plate's dynamic peak (above the force at rest) as ``offset + gain x`` the estimated
+    one: the smoothed track's acceleration peaks are attenuated, and friction's breakaway at
+    the start of a push adds a constant.
 ``peak_interval_log``
     ``(low, high)``: the 2.5 and 97.5 % quantiles of ``log(measured / estimated peak)``, the
     95 % interval of a trial's peak force.
@@ -57,6 +58,7 @@ class Machine:
     track_lag_s: float = 0.0
     track_gain: float = 1.0
     peak_gain: float = 1.0
+    peak_offset_n: float = 0.0
     peak_interval_log: tuple[float, float] | None = None
 
     @property

@@ -89,15 +89,16 @@ def corrected_track(track: Track, machine: Machine) -> Track:
 def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
     """The estimated peak plate force, its calibrated correction and, where calibrated, its 95 % interval.
 
-    The dynamic part (above the force at rest) is scaled by ``machine.peak_gain``, fitted on
-    other patients' force plates (:mod:`estimation.calibrate`); 1 for an uncalibrated machine.
+    The dynamic part (above the force at rest) becomes ``peak_offset_n + peak_gain x`` itself,
+    fitted on other patients' force plates (:mod:`estimation.calibrate`); unchanged for an
+    uncalibrated machine.
     """
     if force is None:
         return {"estimated": None}
     peak = interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)
-    if machine.peak_gain != 1.0:
+    if machine.peak_gain != 1.0 or machine.peak_offset_n != 0.0:
         rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
-        peak = rest + machine.peak_gain * (peak - rest)
+        peak = rest + machine.peak_offset_n + machine.peak_gain * (peak - rest)
     block: dict[str, Any] = {"estimated": peak}
     if machine.peak_interval_log is not None:
         low, high = machine.peak_interval_log

@@ -24,7 +24,7 @@ def _push_track(period: float, phase: float, step: float = 0.05) -> Track:
     return Track(t, x, x, 0.2 * w * np.sin(w * (t - phase)), 0.2 * w**2 * np.cos(w * (t - phase)))
 
 
-def _sample(patient: str, k: int, *, lag: float, gain: float, peak_gain: float) -> Instrumented:
+def _sample(patient: str, k: int, *, lag: float, gain: float, peak_gain: float, offset: float = 0.0) -> Instrumented:
     """A trial whose camera track lags the sled by ``lag`` and reads ``1 / gain`` of its travel."""
     mass, weight = 60.0 + 5 * k, 20.0 + 3 * k
     sled = _push_track(2.0 + 0.1 * k, 0.3 * k)
@@ -36,7 +36,7 @@ def _sample(patient: str, k: int, *, lag: float, gain: float, peak_gain: float) 
     )
     rest = force_at_rest(MACHINE, mass, weight)
     # The plate's peak: the model's dynamic part, times ``peak_gain`` (what smoothing would have cut).
-    peak = rest + peak_gain * (interior_peak(sled.time_s, force) - rest)
+    peak = rest + offset + peak_gain * (interior_peak(sled.time_s, force) - rest)
     return Instrumented(patient, MACHINE, camera, sled.displacement_m, force, peak, mass, weight)
 
 
@@ -57,15 +57,19 @@ def test_the_interior_peak_skips_the_outermost_knot_spans() -> None:
     assert interior_peak(t, force, edge_s=0.0) == 9e9
 
 
-def test_it_recovers_a_known_lag_gain_and_peak_gain_from_the_other_patients() -> None:
-    samples = [_sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25) for p in range(4) for k in range(3)]
+def test_it_recovers_a_known_lag_gain_and_peak_line_from_the_other_patients() -> None:
+    samples = [
+        _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(4) for k in range(3)
+    ]
     fitted = leave_one_patient_out(samples, {"P0", "P1", "P2", "P3"})
     for machine in fitted.values():
         # Exact data on a 50-ms grid: the lag to the cross-correlation's refinement (1 ms), the
         # gain to the interpolation of the advanced track (0.5 %).
         assert machine.track_lag_s == pytest.approx(0.06, abs=0.002)
         assert machine.track_gain == pytest.approx(1.0 / 0.9, rel=0.005)
+        # The peak's line: its gain to 3 %, its offset to 15 N (the tracks' 50-ms grid samples the peaks).
         assert machine.peak_gain == pytest.approx(1.25, rel=0.03)
+        assert machine.peak_offset_n == pytest.approx(80.0, abs=15.0)
         low, high = machine.peak_interval_log
         assert low <= 0.0 <= high and high - low < 0.1
 

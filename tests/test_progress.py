@@ -164,9 +164,7 @@ def test_a_calibrated_peaks_interval_reaches_the_progress_document_and_its_chart
     patient = clinic_world["patient_a"]
     for week in (1, 2):
         trial = _trial(patient, week, "left", 0.5, (10, 10), (1000.0 * week, 1000.0 * week))
-        EstimationRun.objects.filter(trial=trial).update(
-            peak_force_low_n=900.0 * week, peak_force_high_n=1150.0 * week
-        )
+        EstimationRun.objects.filter(trial=trial).update(peak_force_low_n=900.0 * week, peak_force_high_n=1150.0 * week)
     owner = clinic_world["client"](clinic_world["owner"])
     weeks = owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]
     assert weeks[0]["peak_force_n"]["interval"] == [900.0, 1150.0]
