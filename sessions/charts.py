@@ -28,6 +28,20 @@ def _layout(figure: go.Figure, title: str, y_title: str, x_title: str = "program
     return figure
 
 
+def _interval_bars(marker: go.Scatter, intervals: list, values: list) -> None:
+    """Error bars of each week's 95 % interval (the estimated peak, where the machine is calibrated)."""
+    pairs = list(zip(intervals, values, strict=True))
+    if not any(i for i, _ in pairs):
+        return
+    marker.error_y = {
+        "type": "data",
+        "symmetric": False,
+        "array": [i[1] - v if i and v is not None else None for i, v in pairs],
+        "arrayminus": [v - i[0] if i and v is not None else None for i, v in pairs],
+        "color": COLOURS["estimated"],
+    }
+
+
 def progress_figure(weeks: list[dict], trend: dict, key: str, title: str) -> go.Figure:
     """Normalised weekly values, estimated and measured, with their least-squares lines and r^2 in the legend."""
     figure = go.Figure()
@@ -35,16 +49,8 @@ def progress_figure(weeks: list[dict], trend: dict, key: str, title: str) -> go.
     for side in ("estimated", "measured"):
         y = [w[key][side] for w in weeks]
         marker = go.Scatter(x=x, y=y, mode="markers", name=side, marker={"color": COLOURS[side], "size": 9})
-        intervals = [w[key].get("interval") for w in weeks] if side == "estimated" else []
-        if any(intervals):
-            # The 95 % interval of each week's estimated peak (where the machine is calibrated).
-            marker.error_y = {
-                "type": "data",
-                "symmetric": False,
-                "array": [(i[1] - v) if i and v is not None else None for i, v in zip(intervals, y, strict=True)],
-                "arrayminus": [(v - i[0]) if i and v is not None else None for i, v in zip(intervals, y, strict=True)],
-                "color": COLOURS[side],
-            }
+        if side == "estimated":
+            _interval_bars(marker, [w[key].get("interval") for w in weeks], y)
         figure.add_trace(marker)
         line = trend.get(key, {}).get(side)
         if line and x and line["slope_per_week"] is not None:  # one week has no trend
