@@ -10,7 +10,8 @@ From the trials that carry an encoder and a force plate, for each patient, using
    travel (mean-removed), ``sum cov / sum var`` over trials. Soft tissue also travels a little
    less than the seat; a lens or calibration error scales the same way.
 2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
-   scaled by that gain, each trial screened by its force NRMSE under the stored machine.
+   corrected by that lag and gain, each trial screened (once, on its own data) by its force NRMSE
+   under the stored machine.
 3. ``peak_offset_n`` and ``peak_gain``: the straight line from the dynamic part of the
    estimated peak force (above the force at rest) to the plates' (least squares); and
    ``peak_interval_log``, the 2.5 and 97.5 % quantiles of the remaining ``log(measured /
@@ -65,10 +66,12 @@ class Instrumented:
         return -estimate_clock_offset(t, x, t[ok], self.displacement_m[ok], max_offset_s=0.5)
 
     def advanced(self, lag: float) -> Instrumented:
+        """The same trial with its camera track advanced by ``lag`` (s)."""
         t = self.track
-        values = [t.displacement_m, t.smoothed_m, t.velocity_mps, t.acceleration_mps2]
-        track = Track(t.time_s, *(np.interp(t.time_s + lag, t.time_s, v) for v in values))
-        return replace(self, track=track)
+        displacement, velocity, acceleration = (
+            np.interp(t.time_s + lag, t.time_s, v) for v in (t.displacement_m, t.velocity_mps, t.acceleration_mps2)
+        )
+        return replace(self, track=Track(t.time_s, displacement, displacement, velocity, acceleration))
 
 
 def _scaled(sample: Instrumented, gain: float) -> FitSample:
@@ -110,13 +113,16 @@ def _gain_terms(sample: Instrumented) -> tuple[float, float]:
     return float(x @ y), float(x @ x)
 
 
+def plausible(sample: Instrumented) -> bool:
+    """Whether the trial's camera force under its stored machine is near its plate (a failed track is not)."""
+    error = nrmse(_force(sample, sample.machine, 1.0), sample.force_n)
+    return error is not None and error < FIT_SCREEN_NRMSE
+
+
 def _machine_for(others: list[Instrumented], reference: Machine, gain: float) -> Machine | None:
     total = NormalEquations(np.zeros((3, 3)), np.zeros(3), 0)
     for sample in others:
-        fit = _scaled(sample, gain)
-        error = nrmse(_force(sample, sample.machine, gain), sample.force_n)
-        if error is not None and error < FIT_SCREEN_NRMSE:
-            total = total + normal_equations(fit, sample.machine)
+        total = total + normal_equations(_scaled(sample, gain), sample.machine)
     return solve_machine(total, replace(reference, track_gain=gain)) if total.samples >= 10 else None
 
 
@@ -155,9 +161,11 @@ def leave_one_patient_out(samples: list[Instrumented], patients: set[str]) -> di
     if not samples:
         return {}
     lags = _lags(samples, patients)
+    # Each trial is screened on its own data alone, so the screen can be decided once.
+    kept = [s for s in samples if plausible(s)]
     fitted = {}
     for patient in patients:
-        others = [s.advanced(lags[patient]) for s in samples if s.patient != patient]
+        others = [s.advanced(lags[patient]) for s in kept if s.patient != patient]
         machine = _fit_others(others, lags[patient])
         if machine is not None:
             fitted[patient] = machine
