@@ -12,13 +12,15 @@ From the trials that carry an encoder and a force plate, for each patient, using
 2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
    corrected by that lag and gain, each trial screened (once, on its own data) by its force NRMSE
    under the stored machine.
-3. ``peak_offset_n`` and ``peak_gain``: the straight line from the dynamic part of the
-   estimated peak force (above the force at rest) to the plates' (least squares); and
+3. ``peak_model``: the plates' dynamic peak (above the force at rest) by least squares on
+   :func:`peak_features` of the estimated force: its largest dynamic part while the sled rises
+   and while it returns, and the squares of the track's top speeds, with an intercept; and
    ``peak_interval_log``, the 2.5 and 97.5 % quantiles of the remaining ``log(measured /
-   estimated)``: the 95 % interval of a trial's peak, calibrated on the same trials. A line
-   through the origin (a gain alone) amplified the estimate's spread with the push speed: on
-   the held-out family it read the cohort's peak-force increase as +27.5 points against a true
-   +15.5; the line reads +15.7.
+   estimated)``: the 95 % interval of a trial's peak, calibrated on the same trials. A gain
+   alone on the largest estimated force amplified its spread with the push speed (held-out
+   family: a cohort peak-force increase of +27.5 points against a true +15.5); an offset and a
+   gain read +15.7; the model with the phases and speeds +15.3, with the bias down from 1.9 to
+   1.2 % and the correlation up from 0.78 to 0.83 (in-sample on the 505-test cohort).
 """
 
 from __future__ import annotations
@@ -126,26 +128,42 @@ def _machine_for(others: list[Instrumented], reference: Machine, gain: float) ->
     return solve_machine(total, replace(reference, track_gain=gain)) if total.samples >= 10 else None
 
 
-def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tuple[float, float, tuple | None] | None:
-    """The peak's offset and gain, and the log-ratio quantiles of the corrected peaks, over ``others``."""
-    rest, estimated, measured = [], [], []
+def peak_features(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray:
+    """``(1, push, return, return speed^2, push speed^2)`` of a trial, inside :data:`PEAK_EDGE_S` of its edges.
+
+    ``push`` and ``return`` are the largest estimated force above the force at rest while the
+    track rises and while it returns (either falls back on the other when a phase is absent).
+    """
+    t, v = track.time_s, track.velocity_mps
+    inside = (t >= t[0] + PEAK_EDGE_S) & (t <= t[-1] - PEAK_EDGE_S) & np.isfinite(force_n)
+    if inside.sum() < 3:
+        inside = np.isfinite(force_n)
+    rising, returning = inside & (v >= 0), inside & (v < 0)
+    push = float(np.max(force_n[rising])) if rising.any() else float(np.max(force_n[inside]))
+    back = float(np.max(force_n[returning])) if returning.any() else push
+    return np.array([1.0, push - rest_n, back - rest_n, np.max(-v[inside], initial=0.0) ** 2, np.max(v[inside]) ** 2])
+
+
+def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tuple[tuple, tuple | None] | None:
+    """The peak model's coefficients, and the log-ratio quantiles of the modelled peaks, over ``others``."""
+    rows, rest, measured = [], [], []
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
-        estimated.append(interior_peak(sample.track.time_s, _force(sample, machine, gain)))
+        scaled = replace(sample.track, velocity_mps=gain * sample.track.velocity_mps)
+        rows.append(peak_features(scaled, _force(sample, machine, gain), rest[-1]))
         measured.append(sample.peak_force_n)
-    rest, estimated, measured = map(np.asarray, (rest, estimated, measured))
-    dynamic = estimated - rest
-    if dynamic.size < 5 or np.ptp(dynamic) <= 0:
+    features, rest, measured = np.array(rows), np.asarray(rest), np.asarray(measured)
+    if len(rows) < features.shape[1] + 3 or not np.all(np.isfinite(features)):
         return None
-    offset, peak_gain = np.linalg.lstsq(np.column_stack([np.ones_like(dynamic), dynamic]), measured - rest)[0]
-    offset, peak_gain = float(np.clip(offset, -2000.0, 2000.0)), float(np.clip(peak_gain, 0.0, 5.0))
+    coefficients = np.linalg.lstsq(features, measured - rest)[0]
     with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.log(measured / (rest + offset + peak_gain * dynamic))
+        ratio = np.log(measured / (rest + features @ coefficients))
     ratio = ratio[np.isfinite(ratio)]
+    model = tuple(float(c) for c in coefficients)
     if ratio.size < 5:
-        return offset, peak_gain, None
+        return model, None
     low, high = np.quantile(ratio, [0.025, 0.975])
-    return offset, peak_gain, (float(low), float(high))
+    return model, (float(low), float(high))
 
 
 def _lags(samples: list[Instrumented], patients: set[str]) -> dict[str, float]:
@@ -185,5 +203,5 @@ def _fit_others(others: list[Instrumented], lag: float) -> Machine | None:
         return None
     peak = _peak_terms(others, machine, gain)
     if peak is not None:
-        machine = replace(machine, peak_offset_n=peak[0], peak_gain=peak[1], peak_interval_log=peak[2])
+        machine = replace(machine, peak_model=peak[0], peak_interval_log=peak[1])
     return machine

@@ -77,8 +77,7 @@ _FITTED = (
     "moving_mass_fraction",
     "track_lag_s",
     "track_gain",
-    "peak_offset_n",
-    "peak_gain",
+    "peak_model",
     "peak_interval_log",
 )
 

@@ -24,10 +24,11 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     How long the hips lag the sled (soft tissue follows the seat): the track is advanced by it.
 ``track_gain``
     Sled travel per metre of hip travel (soft tissue: the hips move a little less than the seat).
-``peak_gain``, ``peak_offset_n``
-    The plate's dynamic peak (above the force at rest) as ``offset + gain x`` the estimated
-    one: the smoothed track's acceleration peaks are attenuated, and friction's breakaway at
-    the start of a push adds a constant.
+``peak_model``
+    Coefficients of the plate's dynamic peak (above the force at rest) on ``(1, push, return,
+    return speed^2, push speed^2)``: the estimated force's largest dynamic part while the sled
+    rises and while it returns, and the squares of the track's top speeds. The smoothed track's
+    acceleration peaks are attenuated, more for faster motion; a slammed return's is lost.
 ``peak_interval_log``
     ``(low, high)``: the 2.5 and 97.5 % quantiles of ``log(measured / estimated peak)``, the
     95 % interval of a trial's peak force.
@@ -57,8 +58,7 @@ class Machine:
     moving_mass_fraction: float = 1.0
     track_lag_s: float = 0.0
     track_gain: float = 1.0
-    peak_gain: float = 1.0
-    peak_offset_n: float = 0.0
+    peak_model: tuple[float, float, float, float, float] | None = None
     peak_interval_log: tuple[float, float] | None = None
 
     @property

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .calibrate import force_at_rest, interior_peak
+from .calibrate import force_at_rest, interior_peak, peak_features
 from .io import TrialData
 from .kinematics import Kinematics
 from .machine import Machine
@@ -87,18 +87,18 @@ def corrected_track(track: Track, machine: Machine) -> Track:
 
 
 def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
-    """The estimated peak plate force, its calibrated correction and, where calibrated, its 95 % interval.
+    """The estimated peak plate force and, where the machine is calibrated, its 95 % interval.
 
-    The dynamic part (above the force at rest) becomes ``peak_offset_n + peak_gain x`` itself,
-    fitted on other patients' force plates (:mod:`estimation.calibrate`); unchanged for an
-    uncalibrated machine.
+    Uncalibrated: the largest estimated force (inside the method's edge margin). Calibrated
+    (:mod:`estimation.calibrate`, on other patients' force plates): the force at rest plus
+    ``machine.peak_model`` applied to the trial's :func:`~estimation.calibrate.peak_features`.
     """
     if force is None:
         return {"estimated": None}
-    peak = interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)
-    if machine.peak_gain != 1.0 or machine.peak_offset_n != 0.0:
-        rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
-        peak = rest + machine.peak_offset_n + machine.peak_gain * (peak - rest)
+    if machine.peak_model is None:
+        return {"estimated": interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)}
+    rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
+    peak = float(rest + peak_features(kin.track, force, rest) @ np.asarray(machine.peak_model))
     block: dict[str, Any] = {"estimated": peak}
     if machine.peak_interval_log is not None:
         low, high = machine.peak_interval_log

@@ -8,9 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from estimation.calibrate import Instrumented, force_at_rest, interior_peak, leave_one_patient_out
+from estimation.calibrate import Instrumented, force_at_rest, interior_peak, leave_one_patient_out, peak_features
 from estimation.force import machine_force
 from estimation.machine import Machine
+from estimation.result import corrected_track
 from estimation.smoothing import Track
 
 MACHINE = Machine()
@@ -57,7 +58,7 @@ def test_the_interior_peak_skips_the_outermost_knot_spans() -> None:
     assert interior_peak(t, force, edge_s=0.0) == 9e9
 
 
-def test_it_recovers_a_known_lag_gain_and_peak_line_from_the_other_patients() -> None:
+def test_it_recovers_a_known_lag_gain_and_peak_model_from_the_other_patients() -> None:
     samples = [
         _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(4) for k in range(3)
     ]
@@ -67,11 +68,23 @@ def test_it_recovers_a_known_lag_gain_and_peak_line_from_the_other_patients() ->
         # gain to the interpolation of the advanced track (0.5 %).
         assert machine.track_lag_s == pytest.approx(0.06, abs=0.002)
         assert machine.track_gain == pytest.approx(1.0 / 0.9, rel=0.005)
-        # The peak's line: its gain to 3 %, its offset to 15 N (the tracks' 50-ms grid samples the peaks).
-        assert machine.peak_gain == pytest.approx(1.25, rel=0.03)
-        assert machine.peak_offset_n == pytest.approx(80.0, abs=15.0)
         low, high = machine.peak_interval_log
-        assert low <= 0.0 <= high and high - low < 0.1
+        assert low <= 1e-9 and high >= -1e-9 and high - low < 0.1  # exact data: zero to round-off
+
+
+def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() -> None:
+    samples = [
+        _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(4) for k in range(3)
+    ]
+    machine = leave_one_patient_out(samples, {"P0"})["P0"]
+    for sample in (s for s in samples if s.patient == "P0"):
+        track = corrected_track(sample.track, machine)
+        force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine,
+                              patient_mass_kg=sample.patient_mass_kg, weight_mass_kg=sample.weight_mass_kg)  # fmt: skip
+        rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)
+        modelled = rest + peak_features(track, force, rest) @ np.asarray(machine.peak_model)
+        # Exact tracks, a plate peak 80 N + 1.25 x the model's: within 1 % (the 50-ms grid samples the peak).
+        assert modelled == pytest.approx(sample.peak_force_n, rel=0.01)
 
 
 def _scrambled(sample: Instrumented) -> Instrumented:

@@ -79,18 +79,6 @@ MACHINE_SCHEMA: dict[str, Any] = {
             "maximum": 1.5,
             "x-message": {"type": _FINITE["x-message"], "*": "must be between 0.5 and 1.5, got {value}"},
         },
-        "peak_gain": {
-            **_NUMBER,
-            "minimum": 0,
-            "maximum": 5,
-            "x-message": {"type": _FINITE["x-message"], "*": "must be between 0 and 5, got {value}"},
-        },
-        "peak_offset_n": {
-            **_NUMBER,
-            "minimum": -2000,
-            "maximum": 2000,
-            "x-message": {"type": _FINITE["x-message"], "*": "must be between -2000 and 2000 N, got {value}"},
-        },
         "moving_mass_fraction": {
             **_NUMBER,
             "minimum": 0,
