@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench bench-pose clean models footage mediapipe-venv
+.PHONY: demo test lint bench bench-pose clean models footage mediapipe-venv chromium
 
 # BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
 # Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
@@ -53,6 +53,12 @@ mediapipe-venv: footage models
 bench-pose: $(STAMP) models footage mediapipe-venv
 	$(BIN)/python -m estimation bench-pose --mediapipe-python build/mediapipe-venv/bin/python
 
+# Debian's Chromium for the browser tests (tests/test_browser.py): a registry package, no browser download.
+CHROMIUM := /usr/bin/chromium
+
+chromium:
+	@test -x $(CHROMIUM) || { apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
@@ -61,8 +67,9 @@ lint: $(STAMP)
 TEST_DATABASE_URL ?= postgres://root@127.0.0.1:5432/test
 TEST_BROKER_URL ?= redis://127.0.0.1:6379/15
 
-test: $(STAMP) models footage lint
+test: $(STAMP) models footage chromium lint
 	ACLPRESS_FOOTAGE=$(CACHE_DIR)/wheels $(BIN)/python -m pytest -q -m "not slow and not integration"
+	scripts/services.sh
 	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m integration
 
 demo: $(STAMP) models

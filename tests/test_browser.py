@@ -1,6 +1,6 @@
 """In a real browser (Debian's Chromium driven by Playwright): log in, upload, see the status and the charts.
 
-Screenshots are kept under ``test-artifacts/``. `.ci/run` installs Chromium with apt when it is missing;
+Screenshots are kept under ``test-artifacts/``. `make test` installs Chromium with apt when it is missing;
 no browser is downloaded by Playwright itself.
 """
 
@@ -23,7 +23,7 @@ pytestmark = pytest.mark.django_db(transaction=True)
 @pytest.fixture()
 def browser_page(live_server):
     if not CHROMIUM.exists():
-        pytest.fail("Chromium is missing: apt-get install chromium (.ci/run does it)")
+        pytest.fail("Chromium is missing: apt-get install chromium (make test does it)")
     os.environ["DJANGO_ALLOW_ASYNC_UNSAFE"] = "true"  # Playwright's sync API runs an event loop in this thread
     celery_app.conf.task_always_eager = True  # the live server processes the upload in the request
     ARTIFACTS.mkdir(exist_ok=True)

@@ -52,3 +52,20 @@ def test_start_up_fails_loudly_on_a_bad_setting(changes: dict[str, str], message
     )
     assert done.returncode != 0
     assert message in done.stderr
+
+
+def test_the_embedded_broker_keeps_its_control_files_under_the_var_folder(tmp_path: Path) -> None:
+    # Regression: kombu's filesystem transport wrote celery.exchange into ./control of the working
+    # directory, and those runtime files were committed.
+    code = (
+        "import django; django.setup()\n"
+        "from aclpress_web.celery import app\n"
+        "app.send_task('sessions.tasks.process_trial', args=(0,))\n"
+    )
+    env = dict(os.environ, DEBUG="1", ACLPRESS_VAR_DIR=str(tmp_path / "var"), PYTHONPATH=str(ROOT))
+    env.pop("CELERY_BROKER_URL", None)
+    env["DJANGO_SETTINGS_MODULE"] = "aclpress_web.settings"
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert not (tmp_path / "control").exists()
+    assert (tmp_path / "var" / "broker" / "control" / "celery.exchange").is_file()
