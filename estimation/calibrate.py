@@ -67,27 +67,16 @@ class Instrumented:
             return None
         return -estimate_clock_offset(t, x, t[ok], self.displacement_m[ok], max_offset_s=0.5)
 
-    def advanced(self, lag: float) -> Instrumented:
-        """The same trial with its camera track advanced by ``lag`` (s)."""
-        t = self.track
-        displacement, velocity, acceleration = (
-            np.interp(t.time_s + lag, t.time_s, v) for v in (t.displacement_m, t.velocity_mps, t.acceleration_mps2)
-        )
-        return replace(self, track=Track(t.time_s, displacement, displacement, velocity, acceleration))
+    def corrected(self, *, lag_s: float = 0.0, gain: float = 1.0) -> Instrumented:
+        """The same trial with its camera track advanced and scaled (:meth:`Track.corrected`)."""
+        return replace(self, track=self.track.corrected(lag_s=lag_s, gain=gain))
 
 
-def _scaled(sample: Instrumented, gain: float) -> FitSample:
-    t = sample.track
-    return FitSample(
-        gain * t.acceleration_mps2, gain * t.velocity_mps, sample.force_n, sample.patient_mass_kg, sample.weight_mass_kg
-    )
-
-
-def _force(sample: Instrumented, machine: Machine, gain: float) -> np.ndarray:
+def _force(sample: Instrumented, machine: Machine) -> np.ndarray:
     t = sample.track
     return machine_force(
-        gain * t.acceleration_mps2,
-        gain * t.velocity_mps,
+        t.acceleration_mps2,
+        t.velocity_mps,
         machine=machine,
         patient_mass_kg=sample.patient_mass_kg,
         weight_mass_kg=sample.weight_mass_kg,
@@ -102,10 +91,16 @@ def force_at_rest(machine: Machine, patient_mass_kg: float, weight_mass_kg: floa
     )
 
 
+def _interior(time_s: np.ndarray, force_n: np.ndarray, edge_s: float) -> np.ndarray:
+    """Where the peak is looked for: finite forces at least ``edge_s`` inside the series (all if fewer than 3)."""
+    finite = np.isfinite(force_n)
+    inside = finite & (time_s >= time_s[0] + edge_s) & (time_s <= time_s[-1] - edge_s)
+    return inside if inside.sum() >= 3 else finite
+
+
 def interior_peak(time_s: np.ndarray, force_n: np.ndarray, edge_s: float = PEAK_EDGE_S) -> float:
     """The largest force at least ``edge_s`` inside the series (all of it if shorter)."""
-    inside = (time_s >= time_s[0] + edge_s) & (time_s <= time_s[-1] - edge_s)
-    return float(np.nanmax(force_n[inside] if inside.sum() >= 3 else force_n))
+    return float(np.max(force_n[_interior(time_s, force_n, edge_s)]))
 
 
 def _gain_terms(sample: Instrumented) -> tuple[float, float]:
@@ -117,15 +112,18 @@ def _gain_terms(sample: Instrumented) -> tuple[float, float]:
 
 def plausible(sample: Instrumented) -> bool:
     """Whether the trial's camera force under its stored machine is near its plate (a failed track is not)."""
-    error = nrmse(_force(sample, sample.machine, 1.0), sample.force_n)
+    error = nrmse(_force(sample, sample.machine), sample.force_n)
     return error is not None and error < FIT_SCREEN_NRMSE
 
 
-def _machine_for(others: list[Instrumented], reference: Machine, gain: float) -> Machine | None:
+def _machine_for(others: list[Instrumented], reference: Machine) -> Machine | None:
     total = NormalEquations(np.zeros((3, 3)), np.zeros(3), 0)
-    for sample in others:
-        total = total + normal_equations(_scaled(sample, gain), sample.machine)
-    return solve_machine(total, replace(reference, track_gain=gain)) if total.samples >= 10 else None
+    for s in others:
+        sample = FitSample(
+            s.track.acceleration_mps2, s.track.velocity_mps, s.force_n, s.patient_mass_kg, s.weight_mass_kg
+        )
+        total = total + normal_equations(sample, s.machine)
+    return solve_machine(total, reference) if total.samples >= 10 else None
 
 
 def peak_features(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray:
@@ -134,23 +132,20 @@ def peak_features(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarra
     ``push`` and ``return`` are the largest estimated force above the force at rest while the
     track rises and while it returns (either falls back on the other when a phase is absent).
     """
-    t, v = track.time_s, track.velocity_mps
-    inside = (t >= t[0] + PEAK_EDGE_S) & (t <= t[-1] - PEAK_EDGE_S) & np.isfinite(force_n)
-    if inside.sum() < 3:
-        inside = np.isfinite(force_n)
+    v = track.velocity_mps
+    inside = _interior(track.time_s, force_n, PEAK_EDGE_S)
     rising, returning = inside & (v >= 0), inside & (v < 0)
     push = float(np.max(force_n[rising])) if rising.any() else float(np.max(force_n[inside]))
     back = float(np.max(force_n[returning])) if returning.any() else push
     return np.array([1.0, push - rest_n, back - rest_n, np.max(-v[inside], initial=0.0) ** 2, np.max(v[inside]) ** 2])
 
 
-def _peak_terms(others: list[Instrumented], machine: Machine, gain: float) -> tuple[tuple, tuple | None] | None:
+def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tuple | None] | None:
     """The peak model's coefficients, and the log-ratio quantiles of the modelled peaks, over ``others``."""
     rows, rest, measured = [], [], []
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
-        scaled = replace(sample.track, velocity_mps=gain * sample.track.velocity_mps)
-        rows.append(peak_features(scaled, _force(sample, machine, gain), rest[-1]))
+        rows.append(peak_features(sample.track, _force(sample, machine), rest[-1]))
         measured.append(sample.peak_force_n)
     features, rest, measured = np.array(rows), np.asarray(rest), np.asarray(measured)
     if len(rows) < features.shape[1] + 3 or not np.all(np.isfinite(features)):
@@ -183,7 +178,7 @@ def leave_one_patient_out(samples: list[Instrumented], patients: set[str]) -> di
     kept = [s for s in samples if plausible(s)]
     fitted = {}
     for patient in patients:
-        others = [s.advanced(lags[patient]) for s in kept if s.patient != patient]
+        others = [s.corrected(lag_s=lags[patient]) for s in kept if s.patient != patient]
         machine = _fit_others(others, lags[patient])
         if machine is not None:
             fitted[patient] = machine
@@ -198,10 +193,11 @@ def _fit_others(others: list[Instrumented], lag: float) -> Machine | None:
     if var <= 0:
         return None
     gain = float(np.clip(cov / var, 0.5, 1.5))
-    machine = _machine_for(others, replace(others[0].machine, track_lag_s=lag), gain)
+    others = [s.corrected(gain=gain) for s in others]
+    machine = _machine_for(others, replace(others[0].machine, track_lag_s=lag, track_gain=gain))
     if machine is None:
         return None
-    peak = _peak_terms(others, machine, gain)
+    peak = _peak_terms(others, machine)
     if peak is not None:
         machine = replace(machine, peak_model=peak[0], peak_interval_log=peak[1])
     return machine

@@ -76,9 +76,14 @@ def usable_views(pixels: np.ndarray, conf: np.ndarray) -> np.ndarray:
     return np.all(np.isfinite(pixels), axis=2) & (conf > 0)
 
 
+def stereo_frames(pixels: np.ndarray, conf: np.ndarray) -> int:
+    """How many frames at least two views saw."""
+    return int(np.sum(usable_views(pixels, conf).sum(axis=0) >= 2))
+
+
 def require_stereo_frames(data: TrialData, pixels: np.ndarray, conf: np.ndarray) -> int:
     """Frames seen by two views; an error naming the joint when there are too few."""
-    count = int(np.sum(usable_views(pixels, conf).sum(axis=0) >= 2))
+    count = stereo_frames(pixels, conf)
     if count < MIN_FRAMES:
         raise too_few_frames(data, count)
     return count

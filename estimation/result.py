@@ -76,16 +76,6 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
     return Measured(offset, displacement, force, peak, reps)
 
 
-def corrected_track(track: Track, machine: Machine) -> Track:
-    """The camera track advanced by ``machine.track_lag_s`` and scaled by ``machine.track_gain``: the sled's."""
-    lag, gain = machine.track_lag_s, machine.track_gain
-    if lag == 0.0 and gain == 1.0:
-        return track
-    t = track.time_s
-    values = [track.displacement_m, track.smoothed_m, track.velocity_mps, track.acceleration_mps2]
-    return Track(t, *(gain * np.interp(t + lag, t, v) for v in values), gain * track.standard_error_m)
-
-
 def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
     """The estimated peak plate force and, where the machine is calibrated, its 95 % interval.
 
@@ -187,7 +177,8 @@ def build_result(
     """
     machine = machine or data.trial.machine
     method = get_method(kin.method)
-    kin = replace(kin, track=corrected_track(kin.track, machine))
+    # The camera track as the sled's: advanced and scaled by the machine's calibration (if any).
+    kin = replace(kin, track=kin.track.corrected(lag_s=machine.track_lag_s, gain=machine.track_gain))
     track = kin.track
     force = estimate_force(kin, data, machine=machine)
     measured = measured if measured is not None else measure(kin, data)

@@ -42,6 +42,18 @@ class Track:
     #: the average leverage, ``sigma sqrt(dof / n)``; 0 where the smoother gives none.
     standard_error_m: float = 0.0
 
+    def corrected(self, *, lag_s: float = 0.0, gain: float = 1.0) -> Track:
+        """The track advanced by ``lag_s`` (read at ``t + lag_s``, held at its ends) and scaled by ``gain``."""
+        if lag_s == 0.0 and gain == 1.0:
+            return self
+        t = self.time_s
+
+        def moved(values: np.ndarray) -> np.ndarray:
+            return gain * (np.interp(t + lag_s, t, values) if lag_s else values)
+
+        series = (self.displacement_m, self.smoothed_m, self.velocity_mps, self.acceleration_mps2)
+        return Track(t, *(moved(v) for v in series), gain * self.standard_error_m)
+
 
 def uniform_grid(start: float, end: float, step: float) -> np.ndarray:
     """Times ``start, start + step, ...`` not beyond ``end`` (inclusive within 1e-9 s)."""

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from estimation import InputError, load_bundle, run_trial
-from estimation.io.calibration import camera_to_toml_table, read_camera_toml, read_zed_conf, write_zed_conf
+from estimation.io.calibration import camera_to_toml_table, read_camera_toml, read_zed_conf
 from estimation.io.openpose import read_openpose_frames
 from estimation.io.tables import JOINTS, read_keypoints_csv, read_time_series
+from synth.files import zed_conf
 from tests.conftest import make_rig
 
 
@@ -102,9 +103,9 @@ def test_it_reports_a_calibration_that_does_not_match_the_image_size(bundle: Pat
         load_bundle(bundle)
 
 
-def test_it_round_trips_a_zed_calibration() -> None:
+def test_it_reads_back_a_zed_calibration_written_by_the_simulator() -> None:
     cams = make_rig(yaw_deg=1.0)
-    back = read_zed_conf(write_zed_conf(*cams))
+    back = read_zed_conf(zed_conf(*cams))  # the simulator's own writer, not the reader's twin
     np.testing.assert_allclose(back[1].rotation, cams[1].rotation, atol=1e-8)  # 8 written decimals
     np.testing.assert_allclose(back[1].translation, cams[1].translation, atol=1e-9)
 

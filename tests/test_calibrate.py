@@ -11,7 +11,6 @@ import pytest
 from estimation.calibrate import Instrumented, force_at_rest, interior_peak, leave_one_patient_out, peak_features
 from estimation.force import machine_force
 from estimation.machine import Machine
-from estimation.result import corrected_track
 from estimation.smoothing import Track
 
 MACHINE = Machine()
@@ -78,7 +77,7 @@ def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() 
     ]
     machine = leave_one_patient_out(samples, {"P0"})["P0"]
     for sample in (s for s in samples if s.patient == "P0"):
-        track = corrected_track(sample.track, machine)
+        track = sample.track.corrected(lag_s=machine.track_lag_s, gain=machine.track_gain)
         force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine,
                               patient_mass_kg=sample.patient_mass_kg, weight_mass_kg=sample.weight_mass_kg)  # fmt: skip
         rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)

@@ -98,13 +98,11 @@ def load_bundle(
     """
     with _opened(Path(path), machine=machine, calibration=calibration, unpack=_decodes_video) as b:
         trial = b.trial
-        if trial.keypoints is not None:
-            keypoints = _read_keypoints(b)
-        elif trial.videos:
+        if _decodes_video(trial):
             regions = trial.pose_regions or pose_regions
             keypoints = _keypoints_from_video(b, pose_regions=regions, overlay_dir=overlay_dir)
         else:
-            raise InputError("names neither keypoints nor video", file="trial.json", field="keypoints")
+            keypoints = _read_keypoints(b)  # names the missing keypoints when there is no video either
         encoder, force = _read_sensors(b)
     return TrialData(trial=trial, cameras=b.cameras, keypoints=keypoints, encoder=encoder, force_plate=force)
 

@@ -228,36 +228,3 @@ def camera_to_toml_table(camera: Camera) -> dict[str, object]:
         "translation": camera.translation.tolist(),
         "fisheye": False,
     }
-
-
-def write_zed_conf(left: Camera, right: Camera, *, resolution: str = "HD") -> str:
-    """Write a left/right pair as a ZED ``.conf`` text (the left camera is the world frame)."""
-    rvec, _ = cv2.Rodrigues(right.rotation)
-    lines = []
-    for label, cam in (("LEFT", left), ("RIGHT", right)):
-        k, d = cam.matrix, cam.distortion
-        lines += [
-            f"[{label}_CAM_{resolution}]",
-            f"fx={k[0, 0]:.6f}",
-            f"fy={k[1, 1]:.6f}",
-            f"cx={k[0, 2]:.6f}",
-            f"cy={k[1, 2]:.6f}",
-            f"k1={d[0]:.8f}",
-            f"k2={d[1]:.8f}",
-            f"p1={d[2]:.8f}",
-            f"p2={d[3]:.8f}",
-            f"k3={d[4]:.8f}",
-            "",
-        ]
-    t_mm = right.translation * 1000.0
-    lines += [
-        "[STEREO]",
-        f"Baseline={-t_mm[0]:.6f}",
-        f"TY={t_mm[1]:.6f}",
-        f"TZ={t_mm[2]:.6f}",
-        f"CV_{resolution}={rvec[1, 0]:.8f}",
-        f"RX_{resolution}={rvec[0, 0]:.8f}",
-        f"RZ_{resolution}={rvec[2, 0]:.8f}",
-        "",
-    ]
-    return "\n".join(lines)

@@ -16,7 +16,7 @@ from ..displacement import merge_rail_fits, rail_displacement
 from ..force import machine_force
 from ..geometry import undistort_points
 from ..io import TrialData
-from ..kinematics import MIN_FRAMES, TrackEstimate, joint_pixels, point_cloud, too_few_frames, usable_views
+from ..kinematics import MIN_FRAMES, TrackEstimate, joint_pixels, point_cloud, stereo_frames, too_few_frames
 from ..machine import Machine
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
@@ -48,7 +48,7 @@ class DefaultMethod(Method):
         fits, best = [], 0
         for joint in joints:
             pixels, conf = joint_pixels(data, joint)
-            count = int(np.sum(usable_views(pixels, conf).sum(axis=0) >= 2))
+            count = stereo_frames(pixels, conf)
             best = max(best, count)
             if count >= MIN_FRAMES:
                 normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
