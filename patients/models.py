@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import unicodedata
 from datetime import date
 
 from django.conf import settings
@@ -12,6 +13,23 @@ from django.core.validators import MaxValueValidator, MinValueValidator, RegexVa
 from django.db import models
 
 import estimation
+
+
+def no_control_characters(value: str) -> None:
+    """Names are shown on pages, in CSV and in reports: no control characters, no NUL."""
+    bad = sorted({f"U+{ord(c):04X}" for c in value if unicodedata.category(c) == "Cc"})
+    if bad:
+        raise ValidationError(f"must not contain control characters (found {', '.join(bad)})")
+
+
+def not_in_a_future_year(value: int) -> None:
+    if value > date.today().year:
+        raise ValidationError(f"{value} is in the future")
+
+
+def within(low: float, high: float) -> list:
+    """Both bounds of a number: a profile or measurement outside them is a typing error, not a machine."""
+    return [MinValueValidator(low), MaxValueValidator(high)]
 
 
 def clinic_ids(user) -> list[int]:
@@ -34,7 +52,7 @@ class ClinicScopedQuerySet(models.QuerySet):
 class Clinic(models.Model):
     CLINIC_PATH = "pk"
 
-    name = models.CharField(max_length=200, unique=True)
+    name = models.CharField(max_length=200, unique=True, validators=[no_control_characters])
     #: Limb symmetry index below which a week is shown as short of return-to-sport (no standard sets it).
     symmetry_threshold_pct = models.FloatField(default=90.0, validators=[MinValueValidator(0), MaxValueValidator(100)])
     created = models.DateTimeField(auto_now_add=True)
@@ -88,17 +106,17 @@ class Machine(models.Model):
     )
 
     clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="machines")
-    name = models.CharField(max_length=200)
-    sled_mass_kg = models.FloatField(default=32.0, validators=[MinValueValidator(0.1)])
-    pulley_inertia_kgm2 = models.FloatField(default=0.015, validators=[MinValueValidator(0)])
-    r1_m = models.FloatField(default=0.045, validators=[MinValueValidator(0.001)])
-    r2_m = models.FloatField(default=0.09, validators=[MinValueValidator(0.001)])
-    alpha_deg = models.FloatField(default=20.0, validators=[MinValueValidator(-80), MaxValueValidator(80)])
-    beta_deg = models.FloatField(default=15.0, validators=[MinValueValidator(-80), MaxValueValidator(80)])
-    encoder_counts_per_rev = models.FloatField(default=40000.0, validators=[MinValueValidator(1)])
-    friction_n = models.FloatField(default=0.0, validators=[MinValueValidator(0)])
-    viscous_ns_per_m = models.FloatField(default=0.0, validators=[MinValueValidator(0)])
-    moving_mass_fraction = models.FloatField(default=1.0, validators=[MinValueValidator(0), MaxValueValidator(1.5)])
+    name = models.CharField(max_length=200, validators=[no_control_characters])
+    sled_mass_kg = models.FloatField(default=32.0, validators=within(0.1, 1000))
+    pulley_inertia_kgm2 = models.FloatField(default=0.015, validators=within(0, 10))
+    r1_m = models.FloatField(default=0.045, validators=within(0.001, 1))
+    r2_m = models.FloatField(default=0.09, validators=within(0.001, 1))
+    alpha_deg = models.FloatField(default=20.0, validators=within(-80, 80))
+    beta_deg = models.FloatField(default=15.0, validators=within(-80, 80))
+    encoder_counts_per_rev = models.FloatField(default=40000.0, validators=within(1, 1e7))
+    friction_n = models.FloatField(default=0.0, validators=within(0, 5000))
+    viscous_ns_per_m = models.FloatField(default=0.0, validators=within(0, 10000))
+    moving_mass_fraction = models.FloatField(default=1.0, validators=within(0, 1.5))
     calibration = models.FileField(upload_to=calibration_path, blank=True)
     #: Per camera name, [x0, y0, x1, y1] in pixels: where the machine is, so pose estimation tracks
     #: the patient on it and not a bystander.
@@ -157,9 +175,11 @@ class Patient(models.Model):
     )
     group = models.CharField(max_length=10, choices=GROUPS, default="aclr")
     sex = models.CharField(max_length=10, choices=SEXES, default="unknown")
-    birth_year = models.PositiveIntegerField(null=True, blank=True, validators=[MinValueValidator(1900)])
-    height_m = models.FloatField(null=True, blank=True, validators=[MinValueValidator(0.5), MaxValueValidator(2.5)])
-    mass_kg = models.FloatField(null=True, blank=True, validators=[MinValueValidator(10), MaxValueValidator(400)])
+    birth_year = models.PositiveIntegerField(
+        null=True, blank=True, validators=[MinValueValidator(1900), not_in_a_future_year]
+    )
+    height_m = models.FloatField(null=True, blank=True, validators=within(0.5, 2.5))
+    mass_kg = models.FloatField(null=True, blank=True, validators=within(10, 400))
     involved_leg = models.CharField(max_length=5, choices=LEGS, null=True, blank=True)
     surgery_date = models.DateField(null=True, blank=True)
     created = models.DateTimeField(auto_now_add=True)
@@ -178,9 +198,20 @@ class Patient(models.Model):
         """Every rule of a patient record: forms and serializers both call this."""
         if self.group == "aclr" and not self.involved_leg:
             raise ValidationError({"involved_leg": "an ACLR patient needs the involved leg"})
+        if self.surgery_date is not None:
+            self._check_surgery_date()
         same_code = Patient.objects.filter(clinic_id=self.clinic_id, code=self.code).exclude(pk=self.pk)
         if self.clinic_id is not None and same_code.exists():
             raise ValidationError({"code": "another patient of this clinic has this code"})
+
+    def _check_surgery_date(self) -> None:
+        # Rehabilitation follows surgery: a date ahead of today, or before the patient was born, is a typo.
+        if self.surgery_date > date.today():
+            raise ValidationError({"surgery_date": "is in the future"})
+        if self.birth_year is not None and self.surgery_date.year < self.birth_year:
+            raise ValidationError({"surgery_date": "is before the birth year"})
+        if self.surgery_date.year < 1950:
+            raise ValidationError({"surgery_date": "is before 1950"})
 
 
 class AuditEvent(models.Model):

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from django.core.validators import MinValueValidator
+from django.core.exceptions import ValidationError
+from django.core.validators import MaxValueValidator, MinValueValidator
 from django.db import models
 from django.utils import timezone
 
-from patients.models import ClinicScopedQuerySet, Machine, Patient
+from patients.models import ClinicScopedQuerySet, Machine, Patient, within
+
+#: The programme runs 12 weeks; a year of follow-up is the most any clinic records.
+LAST_WEEK = 52
 
 
 class Session(models.Model):
@@ -15,20 +19,31 @@ class Session(models.Model):
     patient = models.ForeignKey(Patient, on_delete=models.CASCADE, related_name="sessions")
     date = models.DateField()
     week = models.PositiveIntegerField(
-        help_text="1-based week of the programme",
-        validators=[MinValueValidator(1, "weeks of the programme count from 1")],
+        help_text="1-based week of the programme (1-52)",
+        validators=[
+            MinValueValidator(1, "weeks of the programme count from 1"),
+            MaxValueValidator(LAST_WEEK, f"weeks of the programme run to {LAST_WEEK} at most"),
+        ],
     )
-    body_mass_kg = models.FloatField(null=True, blank=True)
+    body_mass_kg = models.FloatField(null=True, blank=True, validators=within(10, 400))
     notes = models.TextField(blank=True)
     created = models.DateTimeField(auto_now_add=True)
+    modified = models.DateTimeField(auto_now=True)
 
     objects = ClinicScopedQuerySet.as_manager()
 
     class Meta:
         ordering = ["patient", "week", "date"]
+        constraints = [models.UniqueConstraint(fields=["patient", "week"], name="one_session_per_patient_week")]
 
     def __str__(self) -> str:
         return f"{self.patient} week {self.week}"
+
+    def clean(self) -> None:
+        """One session per patient and week: the progress charts have one point per week."""
+        same_week = Session.objects.filter(patient_id=self.patient_id, week=self.week).exclude(pk=self.pk)
+        if self.patient_id is not None and same_week.exists():
+            raise ValidationError({"week": f"this patient already has a session in week {self.week}"})
 
 
 class Trial(models.Model):

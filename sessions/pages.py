@@ -11,7 +11,7 @@ from patients.models import AuditEvent, Machine, Patient, clinic_ids
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
 from .exports import csv_response
 from .models import Trial
-from .progress import cached_cohort_summary, patient_progress
+from .progress import DEFAULT_LOAD, cached_cohort_summary, parse_load, patient_progress
 
 
 @login_required
@@ -22,7 +22,8 @@ def patient_list(request):
         failed=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.FAILED)),
         done=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.DONE)),
     )
-    query, group = request.GET.get("q", "").strip(), request.GET.get("group", "")
+    # A NUL cannot reach PostgreSQL's text comparison; codes never hold one anyway.
+    query, group = request.GET.get("q", "").replace("\x00", "").strip(), request.GET.get("group", "")
     if query:
         patients = patients.filter(code__icontains=query)
     if group in ("aclr", "control"):
@@ -65,9 +66,9 @@ def _weekly_rows(patient: Patient, progress: dict, sessions) -> list[dict]:
 def patient_detail(request, pk: int):
     patient = get_object_or_404(Patient.objects.for_user(request.user).select_related("clinic"), pk=pk)
     try:
-        load = float(request.GET.get("load", 0.5))
+        load = parse_load(request.GET.get("load"))
     except ValueError:
-        load = 0.5
+        load = DEFAULT_LOAD
     leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
     progress = patient_progress(patient, load=load, leg=leg)
     AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")

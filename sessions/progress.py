@@ -8,6 +8,7 @@ cohort command and these pages compute each figure with the same code.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from django.core.cache import cache
@@ -16,7 +17,9 @@ from django.db.models import Count, Max
 from estimation import TrialSummary, cohort_trends, patient_weeks, table_one
 from patients.models import Patient
 
-from .models import Trial
+from .models import Session, Trial
+
+DEFAULT_LOAD = 0.5
 
 #: :class:`estimation.TrialSummary`'s fields and the columns that hold them.
 _COLUMNS = {
@@ -50,6 +53,19 @@ def _summaries(queryset, *, leave_out: tuple[str, ...] = ()) -> list[TrialSummar
     ]
 
 
+def parse_load(text: str | None) -> float:
+    """A ``?load=`` value: a finite fraction of body weight in (0, 2]; absent means 0.5."""
+    if text is None:
+        return DEFAULT_LOAD
+    try:
+        load = float(text)
+    except ValueError:
+        raise ValueError("must be a number such as 0.3 or 0.5") from None
+    if not math.isfinite(load) or not 0 < load <= 2:
+        raise ValueError(f"must be a fraction of body weight above 0 and at most 2, got {text}")
+    return load
+
+
 def patient_progress(patient: Patient, *, load: float = 0.5, leg: str | None = None) -> dict[str, Any]:
     """The progress document of the REST contract for one patient, load and leg."""
     leg = leg or patient.involved_leg or "left"
@@ -65,17 +81,26 @@ def patient_progress(patient: Patient, *, load: float = 0.5, leg: str | None = N
     }
 
 
-def cached_cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
-    """:func:`cohort_summary`, recomputed only when a trial of these clinics changed.
+def _state(queryset) -> str:
+    state = queryset.aggregate(n=Count("pk"), last=Max("modified"))
+    return f"{state['n']}@{state['last'].isoformat() if state['last'] else 'none'}"
 
-    The key is the clinics, their trials' count and latest ``modified``: one indexed query.
-    Computing the summary of 48,000 trials takes about 0.65 s on PostgreSQL; a page or an
-    API client asking again gets it from the cache (Django's cache: per process by default,
-    shared when a cache server is configured).
+
+def cached_cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
+    """:func:`cohort_summary`, recomputed only when one of its inputs changed.
+
+    The summary reads the trials (their runs), the sessions (their weeks) and the patients
+    (group, involved leg): the key holds each one's count and latest ``modified``, so an
+    edit or a deletion of any of them is a new key. Computing the summary of 48,000 trials
+    takes about 0.65 s on PostgreSQL; a page or an API client asking again gets it from the
+    cache (Django's cache: per process by default, shared when a cache server is configured).
     """
-    state = Trial.objects.filter(session__patient__clinic__in=clinic_ids).aggregate(n=Count("pk"), last=Max("modified"))
-    last = state["last"].isoformat() if state["last"] else "none"
-    key = "cohort-summary:" + ",".join(map(str, sorted(clinic_ids))) + f":{state['n']}:{last}"
+    inputs = (
+        Trial.objects.filter(session__patient__clinic__in=clinic_ids),
+        Session.objects.filter(patient__clinic__in=clinic_ids),
+        Patient.objects.filter(clinic__in=clinic_ids),
+    )
+    key = "cohort-summary:" + ",".join(map(str, sorted(clinic_ids))) + ":" + ":".join(map(_state, inputs))
     summary = cache.get(key)
     if summary is None:
         summary = cohort_summary(clinic_ids)

@@ -14,7 +14,7 @@ from patients.models import AuditEvent, Patient
 from .bundles import SINGLE_FILES, accept_upload
 from .charts import geometry_figure, series_figure, to_json
 from .exports import csv_response
-from .models import Session, Trial, TrialFile
+from .models import LAST_WEEK, Session, Trial, TrialFile
 from .tasks import enqueue
 
 
@@ -83,7 +83,7 @@ def trial_rerun(request, pk: int):
 
 class UploadForm(forms.Form):
     patient = forms.ModelChoiceField(queryset=Patient.objects.none())
-    week = forms.IntegerField(min_value=1, help_text="1-based week of the programme")
+    week = forms.IntegerField(min_value=1, max_value=LAST_WEEK, help_text="1-based week of the programme")
     date = forms.DateField(widget=forms.DateInput(attrs={"type": "date"}))
     bundle = forms.FileField(required=False, help_text="a zip of the trial bundle (trial.json and the files it names)")
     trial_json = forms.FileField(required=False, label="or trial.json", help_text="with the single files it names:")
@@ -137,11 +137,10 @@ class SessionForm(forms.ModelForm):
 def session_edit(request, patient_pk: int, pk: int | None = None):
     patient = get_object_or_404(Patient.objects.for_user(request.user), pk=patient_pk)
     session = get_object_or_404(Session, pk=pk, patient=patient) if pk is not None else None
-    form = SessionForm(request.POST or None, instance=session)
+    # The patient is set before validation, so Session.clean() sees the (patient, week) pair.
+    form = SessionForm(request.POST or None, instance=session or Session(patient=patient))
     if request.method == "POST" and form.is_valid():
-        saved = form.save(commit=False)
-        saved.patient = patient
-        saved.save()
+        saved = form.save()
         AuditEvent.record(request.user, patient, AuditEvent.CHANGE, f"session {saved.pk}")
         return redirect("page-patient", pk=patient.pk)
     title = f"{patient.code}: session week {session.week}" if session else f"{patient.code}: new session"

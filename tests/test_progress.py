@@ -135,13 +135,27 @@ def test_the_summary_takes_the_same_few_queries_for_any_clinic_size(
         for week in (1, 2):
             _trial(patient, week, "left", 0.5, (10, 11), (900.0, 910.0))
     owner = clinic_world["client"](clinic_world["owner"])
-    # Cold: the caller's clinics, the cache key (count, latest change), the accuracy means, the leg pairs, the trends.
-    with django_assert_num_queries(4):  # the caller's clinics, the cache key, the summaries, the involved legs
+    # Cold: the caller's clinics, the cache key (trials', sessions' and patients' count and latest change),
+    # the summaries, the involved legs.
+    with django_assert_num_queries(6):
         assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
-    with django_assert_num_queries(2):  # warm: the caller's clinics and the cache key
+    with django_assert_num_queries(4):  # warm: the caller's clinics and the cache key
         assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients
     _trial(Patient.objects.get(code="Q0"), 3, "left", 0.5, (10, 11), (900.0, 910.0))
     assert owner.get("/api/v1/cohort/summary/").json()["table1"]["tests"] == 2 * patients + 1  # a change shows
+
+
+def test_it_recomputes_the_cohort_summary_after_a_patient_edit(clinic_world) -> None:
+    """Regression: the cache key ignored patients, so changing the involved leg left a stale trend."""
+    patient = clinic_world["patient_a"]
+    for week in (1, 2):
+        _trial(patient, week, "left", 0.5, (10 + week, 10 + week), (800.0 + 100 * week, 800.0 + 100 * week))
+        _trial(patient, week, "right", 0.5, (10, 10), (1000.0, 1000.0))
+    owner = clinic_world["client"](clinic_world["owner"])
+    before = owner.get("/api/v1/cohort/summary/").json()
+    assert owner.patch(f"/api/v1/patients/{patient.pk}/", {"involved_leg": "right"}).status_code == 200
+    after = owner.get("/api/v1/cohort/summary/").json()
+    assert after["trends"] != before["trends"]
 
 
 def test_the_audit_log_records_who_saw_what_and_only_admins_read_it(clinic_world, history) -> None:

@@ -10,8 +10,11 @@ from __future__ import annotations
 import copy
 
 from django.core.exceptions import ValidationError as DjangoValidationError
+from django.db import IntegrityError
 from rest_framework import mixins, serializers, viewsets
+from rest_framework.exceptions import APIException
 from rest_framework.response import Response
+from rest_framework.views import exception_handler as drf_exception_handler
 
 from patients.models import AuditEvent, Clinic, clinic_ids
 
@@ -31,6 +34,19 @@ class ClinicScopedViewSet(viewsets.GenericViewSet):
 
     def get_queryset(self):
         return super().get_queryset().for_user(self.request.user)
+
+
+def exception_handler(exc, context):
+    """DRF's handler, and a 409 for a database constraint that two racing clients met past ``clean()``."""
+    if isinstance(exc, IntegrityError):
+        exc = Conflict()
+    return drf_exception_handler(exc, context)
+
+
+class Conflict(APIException):
+    status_code = 409
+    default_detail = "another record already holds these values; reload and try again"
+    default_code = "conflict"
 
 
 class AuditedMixin:

@@ -14,6 +14,11 @@ class ClinicSerializer(serializers.ModelSerializer):
 
 class MachineSerializer(ClinicScopedModelSerializer):
     clinic = ScopedRelatedField(Clinic, required=False)
+    #: null means "no regions", stored as the empty object (the column is not nullable).
+    pose_regions = serializers.JSONField(required=False, allow_null=True)
+
+    def validate_pose_regions(self, value):
+        return value or {}
 
     class Meta:
         model = Machine

@@ -3,6 +3,7 @@ from __future__ import annotations
 from rest_framework import mixins, serializers, viewsets
 
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
+from patients.api.filters import AuditEventFilter, MachineFilter, PatientFilter
 from patients.api.serializers import ClinicSerializer, MachineSerializer, PatientSerializer
 from patients.models import AuditEvent, Clinic, Machine, Membership, Patient
 
@@ -21,7 +22,7 @@ class MachineViewSet(
 ):
     queryset = Machine.objects.all()
     serializer_class = MachineSerializer
-    filterset_fields = ["clinic"]
+    filterset_class = MachineFilter
     http_method_names = ["get", "post", "patch", "head", "options"]
 
 
@@ -30,7 +31,7 @@ class PatientViewSet(ClinicScopedModelViewSet):
 
     queryset = Patient.objects.select_related("clinic")
     serializer_class = PatientSerializer
-    filterset_fields = ["clinic", "group", "involved_leg"]
+    filterset_class = PatientFilter
     patient_path = ""
 
 
@@ -46,7 +47,7 @@ class AuditEventViewSet(mixins.ListModelMixin, viewsets.GenericViewSet):
     """The audit log of the clinics where the caller is a clinic admin."""
 
     serializer_class = AuditEventSerializer
-    filterset_fields = ["clinic", "patient", "action"]
+    filterset_class = AuditEventFilter
 
     def get_queryset(self):
         admin_of = Membership.objects.filter(user=self.request.user, role=Membership.ADMIN).values("clinic_id")

@@ -14,6 +14,7 @@ class SessionSerializer(ClinicScopedModelSerializer):
     class Meta:
         model = Session
         fields = ["id", "patient", "date", "week", "body_mass_kg", "notes"]
+        validators = []  # (patient, week) is checked by Session.clean()
 
 
 TRIAL_FIELDS = [

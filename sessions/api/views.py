@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import django_filters
 from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework import mixins, status
 from rest_framework.decorators import action
@@ -12,11 +11,12 @@ from rest_framework.views import APIView
 from estimation import InputError
 from patients.api.base import AuditedMixin, ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.models import AuditEvent, Patient, clinic_ids
+from sessions.api.filters import SessionFilter, TrialFilter
 from sessions.api.renderers import CSVRenderer, cohort_rows, progress_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.models import Session, Trial
-from sessions.progress import cached_cohort_summary, patient_progress
+from sessions.progress import cached_cohort_summary, parse_load, patient_progress
 from sessions.tasks import enqueue
 
 
@@ -32,9 +32,9 @@ class PatientProgressViewSet(ClinicScopedViewSet):
         """Default load 0.5 and the involved leg."""
         patient = self.get_object()
         try:
-            load = float(request.query_params.get("load", 0.5))
-        except ValueError:
-            raise ValidationError({"load": "must be a number such as 0.3 or 0.5"}) from None
+            load = parse_load(request.query_params.get("load"))
+        except ValueError as exc:
+            raise ValidationError({"load": str(exc)}) from None
         leg = request.query_params.get("leg")
         if leg not in (None, "left", "right"):
             raise ValidationError({"leg": "must be left or right"})
@@ -47,16 +47,8 @@ class PatientProgressViewSet(ClinicScopedViewSet):
 class SessionViewSet(ClinicScopedModelViewSet):
     queryset = Session.objects.select_related("patient")
     serializer_class = SessionSerializer
-    filterset_fields = ["patient", "week"]
+    filterset_class = SessionFilter
     patient_path = "patient"
-
-
-class TrialFilter(django_filters.FilterSet):
-    modified_since = django_filters.IsoDateTimeFilter(field_name="modified", lookup_expr="gte")
-
-    class Meta:
-        model = Trial
-        fields = ["session", "status", "leg", "modified_since"]
 
 
 def input_error_response(exc: InputError) -> ValidationError:

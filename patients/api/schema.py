@@ -1,0 +1,40 @@
+"""The error answers of every operation, added to the OpenAPI schema (drf-spectacular post-processing).
+
+DRF's views answer 400 (a field or parameter is wrong), 401 (no or bad credentials), 404
+(another clinic's or a missing object, or a page past the end) and 409 (a state or a
+uniqueness conflict); clients and schemathesis read the schema for which codes to expect.
+"""
+
+from __future__ import annotations
+
+_ERROR = {
+    "description": "",
+    "content": {"application/json": {"schema": {"type": "object", "additionalProperties": True}}},
+}
+_MEANING = {
+    "400": "a field, file or query parameter is invalid; the body names it",
+    "401": "no credentials, or a wrong or expired token",
+    "404": "no such object in the caller's clinics, or a page past the end",
+    "409": "the object's state or another record conflicts with the request",
+    "429": "too many attempts; wait and retry",
+}
+
+
+def _codes(path: str, method: str, operation: dict) -> list[str]:
+    codes = ["400", "401"]
+    if "{" in path or method == "get":
+        codes.append("404")
+    if method in ("post", "patch", "delete") or path.endswith("/results/"):  # results: 409 until done
+        codes.append("409")
+    if path.endswith("/auth/token/"):
+        codes = ["400", "429"]
+    return codes
+
+
+def add_error_responses(result, generator, request, public):
+    for path, operations in result.get("paths", {}).items():
+        for method, operation in operations.items():
+            responses = operation.setdefault("responses", {})
+            for code in _codes(path, method, operation):
+                responses.setdefault(code, {**_ERROR, "description": _MEANING[code]})
+    return result
