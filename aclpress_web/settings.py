@@ -4,7 +4,8 @@ Variables (docs/deployment.md lists them with examples):
 
 DEBUG, SECRET_KEY, ALLOWED_HOSTS, DATABASE_URL, CELERY_BROKER_URL, AWS_STORAGE_BUCKET_NAME (and the
 usual AWS_* / AWS_S3_ENDPOINT_URL), ACLPRESS_VAR_DIR, ACLPRESS_MAX_UPLOAD_MB, ACLPRESS_MAX_UNZIPPED_MB,
-ACLPRESS_TASK_TIME_LIMIT_S, ACLPRESS_STALE_RUN_S, ACLPRESS_MAX_ATTEMPTS.
+ACLPRESS_TASK_TIME_LIMIT_S, ACLPRESS_HEARTBEAT_S, ACLPRESS_STALE_RUN_S, ACLPRESS_REDISPATCH_S,
+ACLPRESS_MAX_ATTEMPTS, ACLPRESS_SWEEP_EVERY_S, ACLPRESS_SCRATCH_DIR.
 """
 
 from __future__ import annotations
@@ -187,11 +188,26 @@ CELERY_TASK_REJECT_ON_WORKER_LOST = True
 CELERY_WORKER_PREFETCH_MULTIPLIER = 1
 CELERY_TASK_ALWAYS_EAGER = env_bool("CELERY_TASK_ALWAYS_EAGER", False)
 ACLPRESS_TASK_TIME_LIMIT_S = env_int("ACLPRESS_TASK_TIME_LIMIT_S", 600, minimum=10)
-ACLPRESS_STALE_RUN_S = env_int("ACLPRESS_STALE_RUN_S", 2 * 600, minimum=10)
+# A running trial beats every ACLPRESS_HEARTBEAT_S; one silent for ACLPRESS_STALE_RUN_S lost its worker.
+ACLPRESS_HEARTBEAT_S = env_int("ACLPRESS_HEARTBEAT_S", 10, minimum=1)
+ACLPRESS_STALE_RUN_S = env_int("ACLPRESS_STALE_RUN_S", 60, minimum=3)
+if ACLPRESS_STALE_RUN_S < 3 * ACLPRESS_HEARTBEAT_S:
+    # Fewer than three beats per stale interval and one slow database write marks a live run stale.
+    raise ImproperlyConfigured(
+        f"ACLPRESS_STALE_RUN_S ({ACLPRESS_STALE_RUN_S}) must be at least three heartbeats "
+        f"(3 x ACLPRESS_HEARTBEAT_S = {3 * ACLPRESS_HEARTBEAT_S})"
+    )
+# A queued trial whose message went out this long ago and is still unclaimed is sent again (a lost broker).
+ACLPRESS_REDISPATCH_S = env_int("ACLPRESS_REDISPATCH_S", 300, minimum=10)
+# Runs of one trial, since a person last queued it, before the sweeper gives up on it.
 ACLPRESS_MAX_ATTEMPTS = env_int("ACLPRESS_MAX_ATTEMPTS", 3, minimum=1)
+ACLPRESS_SWEEP_EVERY_S = env_int("ACLPRESS_SWEEP_EVERY_S", 15, minimum=1)
 CELERY_BEAT_SCHEDULE = {
-    "sweep-stale-runs": {"task": "sessions.tasks.sweep_stale_runs", "schedule": 60.0},
+    "sweep-stale-runs": {"task": "sessions.tasks.sweep_stale_runs", "schedule": float(ACLPRESS_SWEEP_EVERY_S)},
 }
+# Scratch folders of uploads and runs; a folder whose process died is removed at start-up and by the sweeper.
+ACLPRESS_SCRATCH_DIR = Path(env_str("ACLPRESS_SCRATCH_DIR", str(VAR_DIR / "scratch")))
+ACLPRESS_SCRATCH_DIR.mkdir(parents=True, exist_ok=True)
 
 LOGGING = {
     "version": 1,

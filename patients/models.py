@@ -55,6 +55,8 @@ class Clinic(models.Model):
     name = models.CharField(max_length=200, unique=True, validators=[no_control_characters])
     #: Limb symmetry index below which a week is shown as short of return-to-sport (no standard sets it).
     symmetry_threshold_pct = models.FloatField(default=90.0, validators=[MinValueValidator(0), MaxValueValidator(100)])
+    #: The machine a trial is processed with when its upload names none (every route asks :meth:`machine_for`).
+    default_machine = models.ForeignKey("Machine", on_delete=models.SET_NULL, null=True, blank=True, related_name="+")
     created = models.DateTimeField(auto_now_add=True)
 
     objects = ClinicScopedQuerySet.as_manager()
@@ -64,6 +66,19 @@ class Clinic(models.Model):
 
     def __str__(self) -> str:
         return self.name
+
+    def clean(self) -> None:
+        if self.default_machine is not None and self.default_machine.clinic_id != self.pk:
+            raise ValidationError({"default_machine": "is a machine of another clinic"})
+
+    def machine_for(self, requested: Machine | None = None) -> Machine | None:
+        """The one rule for a trial's machine: the one its upload names, else the clinic's default."""
+        return requested or self.default_machine
+
+    def adopt_if_first(self, machine: Machine) -> None:
+        """A clinic's first machine becomes its default, so uploads that name none still get one."""
+        Clinic.objects.filter(pk=self.pk, default_machine=None).update(default_machine=machine)
+        self.refresh_from_db(fields=["default_machine"])
 
 
 class Membership(models.Model):

@@ -9,7 +9,6 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
-import tempfile
 from collections.abc import Iterable
 from contextlib import contextmanager
 from pathlib import Path
@@ -23,6 +22,7 @@ from estimation import InputError, TrialSpec, extract_bundle, validate_bundle
 from patients.models import Machine
 
 from .models import Session, Trial, TrialFile
+from .scratch import scratch_dir
 
 #: Single-file upload fields and the trial.json field that names each file.
 SINGLE_FILES = {
@@ -125,7 +125,7 @@ def machine_calibration(machine: Machine | None):
     if machine is None or not machine.calibration:
         yield None
         return
-    with tempfile.TemporaryDirectory(prefix="aclpress-cal-") as tmp:
+    with scratch_dir("calibration") as tmp:
         target = Path(tmp) / ("calibration" + Path(machine.calibration.name).suffix)  # the suffix picks the format
         with machine.calibration.open("rb") as src:
             _copy(src.chunks(_CHUNK), target, settings.ACLPRESS_MAX_UPLOAD_BYTES, target.name)
@@ -171,7 +171,7 @@ def accept_upload(
     files: dict[str, UploadedFile] | None = None,
 ) -> Trial:
     """An upload through the API or a page, to a stored trial (or an :class:`InputError`)."""
-    with tempfile.TemporaryDirectory(prefix="aclpress-upload-") as tmp:
+    with scratch_dir("upload") as tmp:
         folder = unpack_upload(Path(tmp) / "bundle", bundle=bundle, files=files)
         return store_bundle(session, folder, machine=machine)
 
@@ -181,7 +181,7 @@ def import_path(session: Session, path: Path, *, machine: Machine | None = None)
     path = Path(path)
     if path.is_dir():
         return store_bundle(session, path, machine=machine)
-    with tempfile.TemporaryDirectory(prefix="aclpress-import-") as tmp:
+    with scratch_dir("import") as tmp:
         folder = extract_bundle(path, Path(tmp) / "bundle", max_bytes=settings.ACLPRESS_MAX_UNZIPPED_BYTES)
         return store_bundle(session, folder, machine=machine)
 

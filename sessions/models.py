@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
+
+from django.conf import settings
 from django.core.exceptions import ValidationError
 from django.core.validators import MaxValueValidator, MinValueValidator
-from django.db import models
+from django.db import IntegrityError, models, transaction
 from django.utils import timezone
 
 from patients.models import ClinicScopedQuerySet, Machine, Patient, within
@@ -46,6 +49,13 @@ class Session(models.Model):
             raise ValidationError({"week": f"this patient already has a session in week {self.week}"})
 
 
+class TrialQuerySet(ClinicScopedQuerySet):
+    def stale(self) -> TrialQuerySet:
+        """Running trials whose worker has been silent for ``ACLPRESS_STALE_RUN_S``: it died."""
+        cutoff = timezone.now() - timedelta(seconds=settings.ACLPRESS_STALE_RUN_S)
+        return self.filter(status=Trial.RUNNING).filter(models.Q(heartbeat_at__lt=cutoff) | models.Q(heartbeat_at=None))
+
+
 class Trial(models.Model):
     UPLOADED, QUEUED, RUNNING, DONE, FAILED = "uploaded", "queued", "running", "done", "failed"
     STATUSES = [(s, s) for s in (UPLOADED, QUEUED, RUNNING, DONE, FAILED)]
@@ -67,8 +77,18 @@ class Trial(models.Model):
     calibration_sha256 = models.CharField(max_length=64, blank=True)
     #: The last successful run: a re-run replaces it only when it succeeds.
     current_run = models.ForeignKey("EstimationRun", on_delete=models.SET_NULL, null=True, blank=True, related_name="+")
+    #: The outbox: queued at ``queued_at``, its message handed to the broker at ``dispatched_at``
+    #: (null: not yet, e.g. the broker was down); the sweeper sends what is still waiting.
+    queued_at = models.DateTimeField(null=True, blank=True)
+    dispatched_at = models.DateTimeField(null=True, blank=True, db_index=True)
+    priority = models.PositiveSmallIntegerField(default=0)
+    #: While running: which worker process holds it ("host:pid") and when it last said so.
+    claimed_by = models.CharField(max_length=255, blank=True)
+    heartbeat_at = models.DateTimeField(null=True, blank=True, db_index=True)
+    #: Runs started since a person last queued the trial (the sweeper's re-queues do not reset it).
+    attempts = models.PositiveIntegerField(default=0)
 
-    objects = ClinicScopedQuerySet.as_manager()
+    objects = TrialQuerySet.as_manager()
 
     class Meta:
         ordering = ["session", "id"]
@@ -76,46 +96,73 @@ class Trial(models.Model):
     def __str__(self) -> str:
         return f"trial {self.pk} ({self.leg}, {self.load_fraction_bw})"
 
-    def queue(self) -> bool:
-        """Mark as queued unless a worker holds it; returns whether it was queued."""
-        return (
-            Trial.objects.filter(pk=self.pk)
-            .exclude(status=Trial.RUNNING)
-            .update(status=Trial.QUEUED, progress=0.0, error="", modified=timezone.now())
-            == 1
-        )
+    def queue(self, *, priority: int = 0, by_person: bool = True) -> bool:
+        """Mark as queued unless a worker holds it; returns whether it was queued.
 
-    def claim(self) -> bool:
-        """Atomically move queued -> running: of two workers, exactly one gets the trial."""
+        The message is not sent here: :func:`sessions.dispatch.enqueue` sends it once this row
+        is committed, and the sweeper re-sends any that never left.
+        """
+        now = timezone.now()
+        fields = {"status": Trial.QUEUED, "progress": 0.0, "error": "", "modified": now}
+        fields |= {"queued_at": now, "dispatched_at": None, "priority": priority, "claimed_by": ""}
+        if by_person:
+            fields["attempts"] = 0
+        return Trial.objects.filter(pk=self.pk).exclude(status=Trial.RUNNING).update(**fields) == 1
+
+    def claim(self, worker: str) -> bool:
+        """Atomically take a queued trial (or a stale run's) for ``worker``: of two workers, exactly one gets it."""
+        takeable = models.Q(status=Trial.QUEUED) | models.Q(pk__in=Trial.objects.stale().values("pk"))
+        now = timezone.now()
         return (
-            Trial.objects.filter(pk=self.pk, status=Trial.QUEUED).update(
-                status=Trial.RUNNING, progress=0.0, modified=timezone.now()
+            Trial.objects.filter(takeable, pk=self.pk).update(
+                status=Trial.RUNNING,
+                progress=0.0,
+                claimed_by=worker,
+                heartbeat_at=now,
+                modified=now,
+                attempts=models.F("attempts") + 1,
             )
             == 1
         )
 
-    def report_progress(self, fraction: float) -> None:
-        # Queryset updates skip auto_now: the sweeper reads ``modified`` as the worker's heartbeat.
-        Trial.objects.filter(pk=self.pk, status=Trial.RUNNING).update(progress=float(fraction), modified=timezone.now())
+    def beat(self, worker: str) -> None:
+        """The worker's heartbeat: this run is alive (the sweeper reads ``heartbeat_at``)."""
+        Trial.objects.filter(pk=self.pk, status=Trial.RUNNING, claimed_by=worker).update(heartbeat_at=timezone.now())
 
-    def succeed(self, run: EstimationRun, *, calibration: tuple[str, str]) -> None:
-        """Done, with this run's results and the (name, sha256) of the calibration it used."""
-        Trial.objects.filter(pk=self.pk).update(
-            status=Trial.DONE,
-            progress=1.0,
-            error="",
-            processed_at=timezone.now(),
-            current_run=run,
-            modified=timezone.now(),
-            calibration_name=calibration[0],
-            calibration_sha256=calibration[1],
+    def report_progress(self, fraction: float) -> None:
+        now = timezone.now()
+        Trial.objects.filter(pk=self.pk, status=Trial.RUNNING).update(
+            progress=float(fraction), modified=now, heartbeat_at=now
         )
 
-    def fail(self, message: str) -> None:
+    def succeed(self, run: EstimationRun, *, worker: str, calibration: tuple[str, str]) -> bool:
+        """Done, with this run's results and the (name, sha256) of the calibration it used.
+
+        Only the worker that holds the trial may finish it: a run that was taken over as stale
+        and then finished after all is not written (returns ``False``), so no trial is done twice.
+        """
+        now = timezone.now()
+        return (
+            Trial.objects.filter(pk=self.pk, status=Trial.RUNNING, claimed_by=worker).update(
+                status=Trial.DONE,
+                progress=1.0,
+                error="",
+                processed_at=now,
+                current_run=run,
+                modified=now,
+                calibration_name=calibration[0],
+                calibration_sha256=calibration[1],
+            )
+            == 1
+        )
+
+    def fail(self, message: str, *, worker: str | None = None) -> bool:
         """Failed with a sentence a therapist can act on; the previous results stay."""
-        Trial.objects.filter(pk=self.pk).update(
+        holder = {"status": Trial.RUNNING, "claimed_by": worker} if worker is not None else {}
+        updated = Trial.objects.filter(pk=self.pk, **holder).update(
             status=Trial.FAILED, progress=0.0, error=message, modified=timezone.now()
         )
+        return updated == 1
 
 
 def trial_file_path(instance: TrialFile, filename: str) -> str:
@@ -204,3 +251,29 @@ class EstimationRun(models.Model):
         self.displacement_nrmse = result["accuracy"]["displacement_nrmse"]
         self.force_nrmse = result["accuracy"]["force_nrmse"]
         self.reps_error = result["accuracy"]["reps_error"]
+
+
+class UploadKey(models.Model):
+    """An ``Idempotency-Key`` a client sent with an upload, and the trial its first request made.
+
+    A retry with the same key (the answer was lost, the connection dropped) gets that trial
+    back instead of a duplicate. Keys are per user: two clients cannot collide.
+    """
+
+    user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="+")
+    key = models.CharField(max_length=255)
+    trial = models.ForeignKey(Trial, on_delete=models.CASCADE, related_name="+")
+    created = models.DateTimeField(auto_now_add=True)
+
+    class Meta:
+        constraints = [models.UniqueConstraint(fields=["user", "key"], name="one_trial_per_upload_key")]
+
+    @classmethod
+    def remember(cls, user, key: str, trial: Trial) -> bool:
+        """Record the key's trial; ``False`` when another request recorded one first."""
+        try:
+            with transaction.atomic():
+                cls.objects.create(user=user, key=key, trial=trial)
+        except IntegrityError:
+            return False
+        return True

@@ -1,41 +1,84 @@
-"""Celery tasks: estimate one trial; sweep runs whose worker died.
+"""Celery tasks: estimate one trial; sweep runs whose worker died and messages the broker lost.
 
 A task takes an id, loads rows, calls the estimation core, stores the result and a status
-row: nothing else. Messages are acknowledged late and rejected on worker loss, so a killed
-worker's trial goes back to the queue; the sweeper catches what no broker redelivers.
+row: nothing else. While it works, a heartbeat thread says so every ``ACLPRESS_HEARTBEAT_S``.
+Messages are acknowledged late and rejected on worker loss, so a killed worker's message comes
+back; it takes the trial over at once when the claimant was a process of this host that is gone,
+and otherwise once the run's heartbeat is ``ACLPRESS_STALE_RUN_S`` old. The sweeper catches what
+no broker redelivers. docs/deployment.md lists each failure and how it recovers.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import socket
-import tempfile
+import threading
 import traceback
+from contextlib import contextmanager
 from datetime import timedelta
 from pathlib import Path
 
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
+from celery.signals import worker_ready
 from django.conf import settings
+from django.db import connection
+from django.db.models import Q
 from django.utils import timezone
 
 import estimation
 from estimation import InputError
 
 from .bundles import machine_calibration, materialize, store_overlays
+from .dispatch import dispatch, enqueue
 from .models import EstimationRun, Trial
+from .scratch import clean_scratch, scratch_dir
 
 log = logging.getLogger(__name__)
-NEW_UPLOAD_PRIORITY = 0
-REPROCESS_PRIORITY = 9
+#: A message sent this recently may still be on its way from an on-commit hook: not re-sent yet.
+_DISPATCH_GRACE = timedelta(seconds=5)
 
 
-def enqueue(trial: Trial, *, reprocess: bool = False) -> bool:
-    """Queue a trial for estimation; re-processing waits behind new uploads."""
-    if not trial.queue():
-        return False
-    process_trial.apply_async((trial.pk,), priority=REPROCESS_PRIORITY if reprocess else NEW_UPLOAD_PRIORITY)
-    return True
+def _worker_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _release_if_claimant_died(trial: Trial) -> None:
+    """A trial held by a process of this host that no longer exists is stale now, not in a minute."""
+    host, _, pid = trial.claimed_by.rpartition(":")
+    if trial.status != Trial.RUNNING or host != socket.gethostname() or not pid.isdigit():
+        return
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        Trial.objects.filter(pk=trial.pk, status=Trial.RUNNING, claimed_by=trial.claimed_by).update(heartbeat_at=None)
+    except PermissionError:
+        pass
+
+
+@contextmanager
+def _heartbeat(trial: Trial, worker: str):
+    """Beat for the trial from a thread while the body runs; the thread's connection is closed after."""
+    stop = threading.Event()
+
+    def beat() -> None:
+        try:
+            while not stop.wait(settings.ACLPRESS_HEARTBEAT_S):
+                try:
+                    trial.beat(worker)
+                except Exception:  # a database hiccup must not end the run: the next beat retries
+                    log.warning("trial %s: heartbeat failed", trial.pk, exc_info=True)
+        finally:
+            connection.close()
+
+    thread = threading.Thread(target=beat, name=f"heartbeat-trial-{trial.pk}", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 @shared_task(
@@ -45,18 +88,31 @@ def enqueue(trial: Trial, *, reprocess: bool = False) -> bool:
     soft_time_limit=settings.ACLPRESS_TASK_TIME_LIMIT_S,
 )
 def process_trial(trial_id: int, method: str = "default") -> str:
-    trial = Trial.objects.select_related("machine").filter(pk=trial_id).first()
-    if trial is None or not trial.claim():
+    trial = Trial.objects.filter(pk=trial_id).first()
+    if trial is None:
         return "skipped"
+    worker = _worker_id()
+    _release_if_claimant_died(trial)
+    if not trial.claim(worker):
+        return "skipped"
+    trial = Trial.objects.select_related("machine").get(pk=trial_id)
+    EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
+        status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
+    )
     run = EstimationRun.objects.create(
         trial=trial,
         pipeline_version=estimation.__version__,
         method=method,
         host=socket.gethostname(),
-        attempt=trial.runs.count() + 1,
+        attempt=trial.attempts,
     )
+    with _heartbeat(trial, worker):
+        return _estimate(trial, run, method, worker)
+
+
+def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str) -> str:
     try:
-        with tempfile.TemporaryDirectory(prefix=f"aclpress-trial-{trial.pk}-") as tmp:
+        with scratch_dir("trial") as tmp:
             bundle = materialize(trial, Path(tmp))
             trial.report_progress(0.2)
             overlays = Path(tmp) / "overlays"
@@ -74,21 +130,30 @@ def process_trial(trial_id: int, method: str = "default") -> str:
                 run.parameters = {"machine": result["machine"], "pose_regions": regions}
             store_overlays(trial, sorted(overlays.glob("*.png")))
     except InputError as exc:
-        return _fail(trial, run, str(exc))
+        return _fail(trial, run, str(exc), worker)
     except SoftTimeLimitExceeded:
-        return _fail(trial, run, f"estimation took longer than {settings.ACLPRESS_TASK_TIME_LIMIT_S} s and was stopped")
+        message = f"estimation took longer than {settings.ACLPRESS_TASK_TIME_LIMIT_S} s and was stopped"
+        return _fail(trial, run, message, worker)
     except Exception:
         log.exception("trial %s run %s failed", trial.pk, run.pk)
         run.log = traceback.format_exc()
-        return _fail(
-            trial, run, f"an internal error stopped the estimation (run {run.pk}); the log is kept for support"
-        )
+        message = f"an internal error stopped the estimation (run {run.pk}); the log is kept for support"
+        return _fail(trial, run, message, worker)
     run.store_result(result)
     run.status = EstimationRun.DONE
     run.finished_at = timezone.now()
     run.save()
-    trial.succeed(run, calibration=_calibration_used(trial))
+    if not trial.succeed(run, worker=worker, calibration=_calibration_used(trial)):
+        return _superseded(run)
     return "done"
+
+
+def _superseded(run: EstimationRun) -> str:
+    """This run was taken over as stale while it still worked: the trial keeps the other run's outcome."""
+    EstimationRun.objects.filter(pk=run.pk).update(
+        status=EstimationRun.FAILED, error="taken over by another worker before it finished"
+    )
+    return "superseded"
 
 
 def _calibration_used(trial: Trial) -> tuple[str, str]:
@@ -99,33 +164,57 @@ def _calibration_used(trial: Trial) -> tuple[str, str]:
     return Path(trial.machine.calibration.name).name, trial.machine.calibration_sha256
 
 
-def _fail(trial: Trial, run: EstimationRun, message: str) -> str:
+def _fail(trial: Trial, run: EstimationRun, message: str, worker: str) -> str:
     run.status = EstimationRun.FAILED
     run.error = message
     run.finished_at = timezone.now()
     run.save()
-    trial.fail(message)
+    if not trial.fail(message, worker=worker):
+        return _superseded(run)
     return "failed"
 
 
 @shared_task
 def sweep_stale_runs() -> int:
-    """Re-queue (or, after the last attempt, fail) trials whose worker stopped reporting.
+    """Recover what a dead worker or a lost broker left behind; returns how many trials it touched.
 
-    A running trial whose row has not changed for ``ACLPRESS_STALE_RUN_S`` lost its worker:
-    its open run is closed as failed, and the trial goes back to the queue until it has had
-    ``ACLPRESS_MAX_ATTEMPTS`` runs.
+    - A running trial whose heartbeat stopped ``ACLPRESS_STALE_RUN_S`` ago lost its worker: its
+      open run is closed as failed, and the trial goes back to the queue, or fails once it has
+      started ``ACLPRESS_MAX_ATTEMPTS`` runs since a person last queued it.
+    - A queued trial whose message never left (broker down) is sent; one whose message left
+      ``ACLPRESS_REDISPATCH_S`` ago and that no worker has claimed is sent again (a broker that
+      restarted without persistence lost it).
+    - Scratch folders of dead processes are removed.
     """
-    cutoff = timezone.now() - timedelta(seconds=settings.ACLPRESS_STALE_RUN_S)
     swept = 0
-    for trial in Trial.objects.filter(status=Trial.RUNNING, modified__lt=cutoff):
+    for trial in Trial.objects.stale():
         EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
             status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
         )
-        if trial.runs.count() >= settings.ACLPRESS_MAX_ATTEMPTS:
-            trial.fail(f"estimation stopped {trial.runs.count()} times without finishing; please re-run it later")
-        else:
-            Trial.objects.filter(pk=trial.pk, status=Trial.RUNNING).update(status=Trial.UPLOADED)
-            enqueue(trial, reprocess=True)
+        if trial.attempts >= settings.ACLPRESS_MAX_ATTEMPTS:
+            trial.fail(
+                f"estimation stopped {trial.attempts} times without finishing; please re-run it later",
+                worker=trial.claimed_by,
+            )
+        elif Trial.objects.filter(pk=trial.pk, status=Trial.RUNNING, claimed_by=trial.claimed_by).update(
+            status=Trial.UPLOADED
+        ):
+            enqueue(trial, reprocess=True, by_person=False)
         swept += 1
+    now = timezone.now()
+    waiting = Trial.objects.filter(status=Trial.QUEUED).filter(
+        Q(dispatched_at=None, queued_at__lt=now - _DISPATCH_GRACE)
+        | Q(dispatched_at=None, queued_at=None)
+        | Q(dispatched_at__lt=now - timedelta(seconds=settings.ACLPRESS_REDISPATCH_S))
+    )
+    for trial_id, priority in waiting.values_list("pk", "priority"):
+        swept += dispatch(trial_id, priority)
+    clean_scratch()
     return swept
+
+
+@worker_ready.connect
+def _recover_at_start_up(**_) -> None:
+    """A worker that starts (or restarts after a crash) cleans its scratch and runs a sweep at once."""
+    clean_scratch()
+    sweep_stale_runs.delay()

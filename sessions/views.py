@@ -13,9 +13,9 @@ from patients.models import AuditEvent, Patient
 
 from .bundles import SINGLE_FILES, accept_upload
 from .charts import geometry_figure, series_figure, to_json
+from .dispatch import enqueue
 from .exports import csv_response
 from .models import LAST_WEEK, Session, Trial, TrialFile
-from .tasks import enqueue
 
 
 def _trial(request, pk: int) -> Trial:
@@ -114,7 +114,7 @@ def upload(request):
         files = {k: form.cleaned_data[k] for k in ("trial_json", *SINGLE_FILES) if form.cleaned_data.get(k)}
         try:
             trial = accept_upload(
-                session, machine=patient.clinic.machines.first(), bundle=form.cleaned_data.get("bundle"), files=files
+                session, machine=patient.clinic.machine_for(), bundle=form.cleaned_data.get("bundle"), files=files
             )
         except InputError as exc:
             field = exc.field if exc.field in form.fields else "trial_json" if files else "bundle"

@@ -65,6 +65,7 @@ def clinic_world(db):
     Membership.objects.create(user=colleague, clinic=a)
     Membership.objects.create(user=outsider, clinic=b)
     machine_a = Machine.objects.create(clinic=a, name="MD-122")
+    a.adopt_if_first(machine_a)
     patient_a = Patient.objects.create(clinic=a, code="P01", group="aclr", involved_leg="left", mass_kg=78.1)
     patient_b = Patient.objects.create(clinic=b, code="B01", group="aclr", involved_leg="right", mass_kg=70.0)
     session_a = Session.objects.create(patient=patient_a, date=datetime.date(2026, 1, 5), week=1)

@@ -18,9 +18,14 @@ from tests.conftest import zip_folder
 
 @pytest.fixture()
 def eager():
-    """Tasks run inside the request (the integration tests use a real worker)."""
+    """Tasks run inside the request (the integration tests use a real worker).
+
+    The test's own transaction never commits, so on-commit hooks (the outbox's dispatch) run
+    at once here, as they do in a real request's autocommit.
+    """
     celery_app.conf.task_always_eager = True
-    yield
+    with mock.patch("sessions.dispatch.transaction.on_commit", lambda hook, **_: hook()):
+        yield
     celery_app.conf.task_always_eager = False
 
 

@@ -9,7 +9,8 @@ from patients.models import Clinic, Machine, Patient
 class ClinicSerializer(serializers.ModelSerializer):
     class Meta:
         model = Clinic
-        fields = ["id", "name", "symmetry_threshold_pct"]
+        fields = ["id", "name", "symmetry_threshold_pct", "default_machine"]
+        read_only_fields = ["name", "default_machine"]
 
 
 class MachineSerializer(ClinicScopedModelSerializer):

@@ -25,6 +25,10 @@ class MachineViewSet(
     filterset_class = MachineFilter
     http_method_names = ["get", "post", "patch", "head", "options"]
 
+    def perform_create(self, serializer):
+        machine = serializer.save()
+        machine.clinic.adopt_if_first(machine)
+
 
 class PatientViewSet(ClinicScopedModelViewSet):
     """Patients; their progress document is served by ``sessions`` (``/patients/{id}/progress/``)."""

@@ -15,9 +15,9 @@ from sessions.api.filters import SessionFilter, TrialFilter
 from sessions.api.renderers import CSVRenderer, cohort_rows, progress_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
-from sessions.models import Session, Trial
+from sessions.dispatch import enqueue
+from sessions.models import Session, Trial, UploadKey
 from sessions.progress import cached_cohort_summary, parse_load, patient_progress
-from sessions.tasks import enqueue
 
 
 class PatientProgressViewSet(ClinicScopedViewSet):
@@ -51,6 +51,21 @@ class SessionViewSet(ClinicScopedModelViewSet):
     patient_path = "patient"
 
 
+IDEMPOTENCY_HELP = (
+    "any string of up to 255 printable characters; a retry with the same key answers with the "
+    "trial the first request made (header Idempotent-Replayed: true) instead of a duplicate"
+)
+
+
+def _idempotency_key(request) -> str | None:
+    key = request.headers.get("Idempotency-Key")
+    if key is None:
+        return None
+    if not 0 < len(key) <= 255 or not key.isprintable():
+        raise ValidationError({"Idempotency-Key": "must be 1 to 255 printable characters"})
+    return key
+
+
 def input_error_response(exc: InputError) -> ValidationError:
     """A 400 naming the file (or form field) and the problem."""
     key = exc.file or exc.field or "bundle"
@@ -70,20 +85,40 @@ class TrialViewSet(
     patient_path = "session.patient"
     http_method_names = ["get", "post", "delete", "head", "options"]
 
-    @extend_schema(request=TrialUploadSerializer, responses={201: TrialSerializer})
+    @extend_schema(
+        request=TrialUploadSerializer,
+        parameters=[OpenApiParameter("Idempotency-Key", str, OpenApiParameter.HEADER, description=IDEMPOTENCY_HELP)],
+        responses={201: TrialSerializer},
+    )
     def create(self, request, *args, **kwargs):
+        key = _idempotency_key(request)
+        if key is not None and (earlier := self._replay(key)) is not None:
+            return earlier
         upload = TrialUploadSerializer(data=request.data, context={"request": request})
         upload.is_valid(raise_exception=True)
         data = upload.validated_data
         files = {k: data[k] for k in ("trial_json", *SINGLE_FILES) if data.get(k)}
+        machine = data["session"].patient.clinic.machine_for(data.get("machine"))
         try:
-            trial = accept_upload(data["session"], machine=data.get("machine"), bundle=data.get("bundle"), files=files)
+            trial = accept_upload(data["session"], machine=machine, bundle=data.get("bundle"), files=files)
         except InputError as exc:
             raise input_error_response(exc) from exc
+        if key is not None and not UploadKey.remember(request.user, key, trial):
+            trial.delete()  # a concurrent retry with the same key won: answer with its trial
+            return self._replay(key)
         enqueue(trial)
         trial.refresh_from_db()
         self.audit(trial, AuditEvent.UPLOAD)
         return Response(TrialSerializer(trial, context={"request": request}).data, status=status.HTTP_201_CREATED)
+
+    def _replay(self, key: str) -> Response | None:
+        """The answer to the first request with this key, if it made a trial the caller still sees."""
+        earlier = UploadKey.objects.filter(user=self.request.user, key=key).values_list("trial_id", flat=True).first()
+        trial = self.get_queryset().filter(pk=earlier).first() if earlier is not None else None
+        if trial is None:
+            return None
+        body = TrialSerializer(trial, context={"request": self.request}).data
+        return Response(body, status=status.HTTP_201_CREATED, headers={"Idempotent-Replayed": "true"})
 
     @extend_schema(request=None, responses={202: TrialSerializer})
     @action(detail=True, methods=["post"])

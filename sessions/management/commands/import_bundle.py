@@ -4,8 +4,8 @@ from django.core.management.base import BaseCommand, CommandError
 
 from estimation import InputError
 from sessions.bundles import import_path
+from sessions.dispatch import enqueue
 from sessions.models import Session
-from sessions.tasks import enqueue
 
 
 class Command(BaseCommand):
@@ -20,7 +20,7 @@ class Command(BaseCommand):
         session = Session.objects.select_related("patient__clinic").filter(pk=session_id).first()
         if session is None:
             raise CommandError(f"there is no session {session_id}")
-        machine = session.patient.clinic.machines.first()
+        machine = session.patient.clinic.machine_for()
         try:
             trial = import_path(session, path, machine=machine)
         except InputError as exc:

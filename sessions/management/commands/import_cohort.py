@@ -8,8 +8,8 @@ from django.db import transaction
 from estimation import InputError, read_cohort
 from patients.models import Clinic, Machine, Patient
 from sessions.bundles import import_path
+from sessions.dispatch import enqueue
 from sessions.models import Session
-from sessions.tasks import enqueue
 
 
 class Command(BaseCommand):
@@ -34,7 +34,10 @@ class Command(BaseCommand):
             patients, trials = read_cohort(path)
         except InputError as exc:
             raise CommandError(str(exc)) from exc
-        machine, _ = Machine.objects.get_or_create(clinic=clinic_obj, name="Body Masters MD-122")
+        if clinic_obj.machine_for() is None:
+            # A clinic without machines gets the paper's machine as its default; trial.json blocks override it.
+            clinic_obj.adopt_if_first(Machine.objects.get_or_create(clinic=clinic_obj, name="Body Masters MD-122")[0])
+        machine = clinic_obj.machine_for()
         stored = failed = 0
         for record in patients:
             patient, _ = Patient.objects.update_or_create(
