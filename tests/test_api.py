@@ -204,3 +204,41 @@ def test_a_machines_pose_regions_are_validated(clinic_world) -> None:
     assert bad.status_code == 400 and "x0 < x1" in json.dumps(bad.json())
     good = owner.patch(url, {"pose_regions": {"left": [0, 100, 900, 700]}}, format="json")
     assert good.status_code == 200 and good.json()["pose_regions"] == {"left": [0, 100, 900, 700]}
+
+
+def test_a_retried_upload_with_the_same_idempotency_key_makes_one_trial(clinic_world, trial_bundle, tmp_path) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    archive = zip_folder(trial_bundle, tmp_path / "b.zip")
+    answers = []
+    with mock.patch("sessions.tasks.process_trial.apply_async"):
+        for _ in range(2):
+            with open(archive, "rb") as handle:
+                answers.append(
+                    owner.post(
+                        "/api/v1/trials/",
+                        {"session": clinic_world["session_a"].pk, "bundle": handle},
+                        format="multipart",
+                        HTTP_IDEMPOTENCY_KEY="upload-7f3a",
+                    )
+                )
+    assert [a.status_code for a in answers] == [201, 201]
+    assert answers[0].json()["id"] == answers[1].json()["id"] and Trial.objects.count() == 1
+    assert answers[1].headers["Idempotent-Replayed"] == "true"
+    # Keys are per user: another member's same key is a new upload.
+    colleague = clinic_world["client"](clinic_world["colleague"])
+    with open(archive, "rb") as handle, mock.patch("sessions.tasks.process_trial.apply_async"):
+        other = colleague.post(
+            "/api/v1/trials/",
+            {"session": clinic_world["session_a"].pk, "bundle": handle},
+            format="multipart",
+            HTTP_IDEMPOTENCY_KEY="upload-7f3a",
+        )
+    assert other.status_code == 201 and other.json()["id"] != answers[0].json()["id"]
+
+
+def test_an_upload_that_names_no_machine_gets_the_clinics_default(clinic_world, trial_bundle, tmp_path) -> None:
+    """Regression: the page used the first machine, the API none, import_cohort a hard-coded name."""
+    owner = clinic_world["client"](clinic_world["owner"])
+    with mock.patch("sessions.tasks.process_trial.apply_async"):
+        response = _upload(owner, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "b.zip"))
+    assert response.json()["machine"] == clinic_world["machine_a"].pk == clinic_world["clinic_a"].default_machine_id
