@@ -3,7 +3,8 @@
 Variables (docs/deployment.md lists them with examples):
 
 DEBUG, SECRET_KEY, ALLOWED_HOSTS, DATABASE_URL, CELERY_BROKER_URL, AWS_STORAGE_BUCKET_NAME (and the
-usual AWS_* / AWS_S3_ENDPOINT_URL), ACLPRESS_VAR_DIR, ACLPRESS_MAX_UPLOAD_MB, ACLPRESS_MAX_UNZIPPED_MB,
+usual AWS_* / AWS_S3_ENDPOINT_URL), ACLPRESS_VAR_DIR, ACLPRESS_MAX_UPLOAD_MB, ACLPRESS_MAX_TABLE_MB,
+ACLPRESS_MAX_UNZIPPED_MB, ACLPRESS_MAX_REQUEST_MB,
 ACLPRESS_TASK_TIME_LIMIT_S, ACLPRESS_HEARTBEAT_S, ACLPRESS_STALE_RUN_S, ACLPRESS_REDISPATCH_S,
 ACLPRESS_MAX_ATTEMPTS, ACLPRESS_SWEEP_EVERY_S, ACLPRESS_SCRATCH_DIR.
 """
@@ -62,6 +63,8 @@ INSTALLED_APPS = [
 
 MIDDLEWARE = [
     "django.middleware.security.SecurityMiddleware",
+    # Before anything reads the body (CSRF reads POST): an oversized request is refused unread.
+    "aclpress_web.middleware.RequestSizeLimitMiddleware",
     "whitenoise.middleware.WhiteNoiseMiddleware",
     "django.contrib.sessions.middleware.SessionMiddleware",
     "django.middleware.common.CommonMiddleware",
@@ -130,8 +133,13 @@ if _bucket:
 # Uploads: a 2 GB video streams to a temporary file in chunks, never whole into memory.
 FILE_UPLOAD_MAX_MEMORY_SIZE = 2 * 1024 * 1024
 DATA_UPLOAD_MAX_MEMORY_SIZE = 10 * 1024 * 1024
+# Per member of a bundle: a video may be large; a CSV, JSON or calibration is parsed in memory, so its
+# limit is small (a 35-s trial's tables are well under 1 MB).
 ACLPRESS_MAX_UPLOAD_BYTES = env_int("ACLPRESS_MAX_UPLOAD_MB", 4096, minimum=1) * 1024 * 1024
+ACLPRESS_MAX_TABLE_BYTES = env_int("ACLPRESS_MAX_TABLE_MB", 16, minimum=1) * 1024 * 1024
 ACLPRESS_MAX_UNZIPPED_BYTES = env_int("ACLPRESS_MAX_UNZIPPED_MB", 8192, minimum=1) * 1024 * 1024
+# The whole request, refused from its Content-Length before a byte of the body is read.
+ACLPRESS_MAX_REQUEST_BYTES = env_int("ACLPRESS_MAX_REQUEST_MB", 4096 + 64, minimum=1) * 1024 * 1024
 
 REST_FRAMEWORK = {
     "DEFAULT_AUTHENTICATION_CLASSES": [

@@ -6,7 +6,8 @@ only what this module exports:
 - :func:`run_trial` - one trial bundle to its result document (the worker's entry point);
 - :func:`run_cohort` - a cohort folder to Table I and the progress trends;
 - :func:`load_bundle`, :func:`estimate_kinematics`, :func:`build_result`, :func:`measure` - the steps of ``run_trial``;
-- :func:`validate_bundle`, :func:`extract_bundle`, :func:`read_cohort` - checking what a clinic uploads;
+- :func:`validate_bundle`, :func:`extract_bundle`, :func:`extract_upload` (with :class:`UploadLimits`),
+  :func:`refuse_unnamed`, :func:`member_kind`, :func:`read_cohort` - checking what a clinic uploads;
 - :func:`parse_calibration`, :func:`parse_pose_regions` - the machine profile's files and fields;
 - :class:`TrialSummary`, :func:`table_one`, :func:`cohort_trends`, :func:`patient_weeks` - the summaries;
 - :class:`Machine`, :class:`TrialSpec`, :class:`TrialData`, :class:`InputError`, :data:`METHODS`.
@@ -27,11 +28,15 @@ from .errors import InputError
 from .io import (
     TrialData,
     TrialSpec,
+    UploadLimits,
     extract_bundle,
+    extract_upload,
     load_bundle,
+    member_kind,
     parse_calibration,
     parse_pose_regions,
     read_cohort,
+    refuse_unnamed,
     validate_bundle,
 )
 from .machine import Machine
@@ -48,16 +53,20 @@ __all__ = [
     "TrialData",
     "TrialSpec",
     "TrialSummary",
+    "UploadLimits",
     "build_result",
     "cohort_trends",
     "estimate_kinematics",
     "extract_bundle",
+    "extract_upload",
     "load_bundle",
     "measure",
+    "member_kind",
     "parse_calibration",
     "parse_pose_regions",
     "patient_weeks",
     "read_cohort",
+    "refuse_unnamed",
     "run_cohort",
     "run_trial",
     "same_load",

@@ -18,7 +18,7 @@ from django.core.files import File
 from django.core.files.uploadedfile import UploadedFile
 from django.db import transaction
 
-from estimation import InputError, TrialSpec, extract_bundle, validate_bundle
+from estimation import InputError, UploadLimits, extract_upload, member_kind, refuse_unnamed, validate_bundle
 from patients.models import Machine
 
 from .models import Session, Trial, TrialFile
@@ -35,7 +35,17 @@ SINGLE_FILES = {
     "encoder": ("encoder",),
     "force_plate": ("force_plate",),
 }
+_VIDEO_FIELDS = ("left_video", "right_video", "stereo_video")
 _CHUNK = 1024 * 1024
+
+
+def upload_limits() -> UploadLimits:
+    """The settings' per-member limits: small for tables and JSON, large for videos."""
+    return UploadLimits(
+        table_bytes=settings.ACLPRESS_MAX_TABLE_BYTES,
+        video_bytes=settings.ACLPRESS_MAX_UPLOAD_BYTES,
+        total_bytes=settings.ACLPRESS_MAX_UNZIPPED_BYTES,
+    )
 
 
 def _copy(source: Iterable[bytes], target: Path, limit: int, label: str) -> None:
@@ -44,7 +54,7 @@ def _copy(source: Iterable[bytes], target: Path, limit: int, label: str) -> None
         for chunk in source:
             written += len(chunk)
             if written > limit:
-                raise InputError(f"is larger than the {limit // (1024 * 1024)} MB upload limit", file=label)
+                raise InputError(f"is larger than its {limit / (1024 * 1024):g} MB limit", file=label)
             out.write(chunk)
 
 
@@ -58,19 +68,23 @@ def _named(doc: dict, path: tuple[str, ...]) -> str | None:
 def unpack_upload(
     folder: Path, *, bundle: UploadedFile | None = None, files: dict[str, UploadedFile] | None = None
 ) -> Path:
-    """Write an upload (a bundle zip, or ``trial_json`` and single files) as a bundle folder."""
-    limit = settings.ACLPRESS_MAX_UPLOAD_BYTES
+    """Write an upload (a bundle zip, or ``trial_json`` and single files) as a bundle folder.
+
+    Errors name the client's own files (``visit-3.zip``, not the server's temporary name).
+    """
+    limits = upload_limits()
     files = files or {}
     if bundle is not None:
         if files:
             raise InputError("send either a bundle zip or single files, not both", field="bundle")
         archive = folder.parent / "upload.zip"
-        _copy(bundle.chunks(_CHUNK), archive, limit, bundle.name)
-        return extract_bundle(archive, folder, max_bytes=settings.ACLPRESS_MAX_UNZIPPED_BYTES)
+        _copy(bundle.chunks(_CHUNK), archive, limits.video_bytes + limits.table_bytes, bundle.name)
+        folder.mkdir(parents=True, exist_ok=True)
+        return extract_upload(archive, folder, limits=limits, name=bundle.name)
     if "trial_json" not in files:
         raise InputError("is required (or send a bundle zip)", field="trial_json")
     folder.mkdir(parents=True, exist_ok=True)
-    _copy(files["trial_json"].chunks(_CHUNK), folder / "trial.json", limit, "trial.json")
+    _copy(files["trial_json"].chunks(_CHUNK), folder / "trial.json", limits.table_bytes, "trial.json")
     try:
         doc = json.loads((folder / "trial.json").read_text(encoding="utf-8-sig"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -89,7 +103,8 @@ def unpack_upload(
             )
         target = folder / name
         target.parent.mkdir(parents=True, exist_ok=True)
-        _copy(upload.chunks(_CHUNK), target, limit, name)
+        limit = limits.video_bytes if field in _VIDEO_FIELDS else limits.table_bytes
+        _copy(upload.chunks(_CHUNK), target, limit, upload.name or name)
     return folder
 
 
@@ -99,24 +114,6 @@ def _sha256(path: Path) -> str:
         while block := handle.read(_CHUNK):
             digest.update(block)
     return digest.hexdigest()
-
-
-def _kind(name: str, parsed: TrialSpec) -> str:
-    if name == "trial.json":
-        return "trial_json"
-    for kind, attribute in (
-        ("calibration", "calibration"),
-        ("frame_times", "frame_times"),
-        ("keypoints", "keypoints"),
-        ("encoder", "encoder"),
-        ("force_plate", "force_plate"),
-        ("stereo_video", "stereo_video"),
-    ):
-        if getattr(parsed, attribute) == name:
-            return kind
-    if parsed.views and name in parsed.views.values():
-        return "video"
-    return "other"
 
 
 @contextmanager
@@ -139,6 +136,7 @@ def store_bundle(session: Session, folder: Path, *, machine: Machine | None = No
             folder, machine=machine.as_estimation_machine() if machine else None, calibration=calibration
         )
     paths = sorted(p for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+    refuse_unnamed(parsed, [p.relative_to(folder).as_posix() for p in paths], file="the bundle")
     with transaction.atomic():
         trial = Trial.objects.create(
             session=session,
@@ -151,7 +149,7 @@ def store_bundle(session: Session, folder: Path, *, machine: Machine | None = No
             name = path.relative_to(folder).as_posix()
             record = TrialFile(
                 trial=trial,
-                kind=_kind(name, parsed),
+                kind=member_kind(parsed, name),
                 name=name,
                 original_name=path.name,
                 size=path.stat().st_size,
@@ -182,7 +180,7 @@ def import_path(session: Session, path: Path, *, machine: Machine | None = None)
     if path.is_dir():
         return store_bundle(session, path, machine=machine)
     with scratch_dir("import") as tmp:
-        folder = extract_bundle(path, Path(tmp) / "bundle", max_bytes=settings.ACLPRESS_MAX_UNZIPPED_BYTES)
+        folder = extract_upload(path, Path(tmp) / "bundle", limits=upload_limits(), name=path.name)
         return store_bundle(session, folder, machine=machine)
 
 

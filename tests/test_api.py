@@ -177,12 +177,37 @@ def test_the_openapi_schema_is_served(clinic_world) -> None:
     assert response.status_code == 200 and b"/api/v1/trials/" in response.content
 
 
-@override_settings(ACLPRESS_MAX_UPLOAD_BYTES=50_000)
-def test_an_upload_over_the_size_limit_is_refused(clinic_world, trial_bundle, tmp_path) -> None:
+@override_settings(ACLPRESS_MAX_TABLE_BYTES=150_000)
+def test_a_table_over_its_limit_is_refused_before_extraction(clinic_world, trial_bundle, tmp_path) -> None:
+    """The keypoints CSV (176 kB) exceeds the table limit; its header is checked before a byte is unpacked."""
     owner = clinic_world["client"](clinic_world["owner"])
-    response = _upload(owner, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "b.zip"))
-    assert response.status_code == 400 and "upload limit" in json.dumps(response.json())
+    response = _upload(owner, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "visit-3.zip"))
+    assert response.status_code == 400
+    assert response.json() == {"keypoints.csv": ["keypoints.csv: is larger than its 146 kB limit"]}
     assert Trial.objects.count() == 0
+
+
+def test_a_member_that_trial_json_does_not_name_is_refused(clinic_world, trial_bundle, tmp_path) -> None:
+    """Regression: an unnamed 1.5 GB ``extra.bin`` was stored as an ``other`` file."""
+    bundle = tmp_path / "bundle"
+    shutil.copytree(trial_bundle, bundle)
+    (bundle / "extra.bin").write_bytes(b"\0" * 1000)
+    (bundle / ".DS_Store").write_bytes(b"finder")  # what a Mac adds on its own is skipped, not refused
+    owner = clinic_world["client"](clinic_world["owner"])
+    response = _upload(owner, clinic_world["session_a"], zip_folder(bundle, tmp_path / "visit-3.zip"))
+    assert response.status_code == 400
+    message = response.json()["visit-3.zip"][0]
+    assert message == "visit-3.zip: holds files that trial.json does not name: extra.bin; remove them or name them"
+    assert Trial.objects.count() == 0
+
+
+@override_settings(ACLPRESS_MAX_REQUEST_BYTES=10_000)
+def test_a_request_over_the_limit_is_refused_from_its_headers(clinic_world, trial_bundle, tmp_path) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    with mock.patch("sessions.bundles.accept_upload") as accept:
+        response = _upload(owner, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "b.zip"))
+    assert response.status_code == 413 and "limit is" in response.json()["detail"]
+    accept.assert_not_called()
 
 
 @override_settings(ACLPRESS_MAX_UNZIPPED_BYTES=1_000_000)

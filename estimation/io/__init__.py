@@ -9,6 +9,7 @@ from .calibration import Camera, load_calibration, parse_calibration
 from .cohort import CohortBundle, read_cohort
 from .tables import JOINT_INDEX, JOINTS, Keypoints
 from .trial_json import TrialSpec, machine_from_dict, parse_pose_regions, parse_trial_json
+from .upload import UploadLimits, extract_upload, member_kind, refuse_unnamed
 from .writers import write_csv, write_keypoints_csv
 
 __all__ = [
@@ -21,14 +22,18 @@ __all__ = [
     "Keypoints",
     "TrialData",
     "TrialSpec",
+    "UploadLimits",
     "extract_bundle",
+    "extract_upload",
     "load_bundle",
     "load_calibration",
     "machine_from_dict",
+    "member_kind",
     "parse_calibration",
     "parse_pose_regions",
     "parse_trial_json",
     "read_cohort",
+    "refuse_unnamed",
     "validate_bundle",
     "video_bundle_keypoints",
     "write_csv",

@@ -7,6 +7,7 @@ and the bytes actually written while extracting are capped.
 from __future__ import annotations
 
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
 
 from ..errors import InputError
@@ -25,9 +26,11 @@ def check_member_name(name: str, file: str) -> None:
 class BundleSource:
     """The members of a bundle folder or zip, by their path relative to trial.json."""
 
-    def __init__(self, path: Path, *, max_bytes: int = MAX_UNZIPPED_BYTES) -> None:
+    def __init__(self, path: Path, *, max_bytes: int = MAX_UNZIPPED_BYTES, name: str | None = None) -> None:
         self.path = Path(path)
         self.max_bytes = max_bytes
+        #: The name errors give the zip: the client's own file name where the caller knows it.
+        self.name = name or self.path.name
         self._zip: zipfile.ZipFile | None = None
         self._prefix = ""
         self._extracted = 0
@@ -38,7 +41,7 @@ class BundleSource:
         try:
             self._zip = zipfile.ZipFile(self.path)
         except zipfile.BadZipFile as exc:
-            raise InputError("is neither a folder nor a zip file", file=self.path.name) from exc
+            raise InputError("is neither a folder nor a zip file", file=self.name) from exc
         self._check_zip()
 
     def _check_zip(self) -> None:
@@ -46,17 +49,15 @@ class BundleSource:
         for info in infos:
             check_member_name(info.filename, self.path.name)
             if (info.external_attr >> 16) & 0o170000 == 0o120000:
-                raise InputError(f"member {info.filename!r} is a symbolic link", file=self.path.name)
+                raise InputError(f"member {info.filename!r} is a symbolic link", file=self.name)
         total = sum(info.file_size for info in infos)
         if total > self.max_bytes:
-            raise InputError(
-                f"decompresses to {total} bytes, over the {self.max_bytes}-byte limit", file=self.path.name
-            )
+            raise InputError(f"decompresses to {total} bytes, over the {self.max_bytes}-byte limit", file=self.name)
         names = {info.filename for info in infos}
         if "trial.json" not in names:
             nested = [n for n in names if PurePosixPath(n).name == "trial.json" and n.count("/") == 1]
             if len(nested) != 1:
-                raise InputError("holds no trial.json at its top level", file=self.path.name)
+                raise InputError("holds no trial.json at its top level", file=self.name)
             self._prefix = nested[0][: -len("trial.json")]
 
     @property
@@ -106,13 +107,32 @@ class BundleSource:
             n[len(self._prefix) :] for n in self._zip.namelist() if n.startswith(self._prefix) and not n.endswith("/")
         ]
 
-    def extract_to(self, name: str, target: Path, chunk: int = 1024 * 1024) -> None:
-        """Stream one zip member to ``target``, stopping at the size cap whatever the header claims."""
+    def member_size(self, name: str) -> int:
+        """The size a zip member's header declares (checked again while extracting)."""
+        return self._zip.getinfo(self._prefix + name).file_size
+
+    def extract_to(self, name: str, target: Path, chunk: int = 1024 * 1024, *, limit: int | None = None) -> None:
+        """Stream one zip member to ``target``, stopping at the size caps whatever the header claims.
+
+        ``limit`` caps this member on its own, beside the cap on the whole bundle.
+        """
+        try:
+            self._stream(name, target, chunk, limit)
+        except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
+            # Python's zipfile reads no further than the header's size, then checks the CRC: a
+            # member whose header understates its size ends here, as does a damaged one.
+            raise InputError(f"is damaged in the zip ({exc})", file=name) from exc
+
+    def _stream(self, name: str, target: Path, chunk: int, limit: int | None) -> None:
+        written = 0
         with self._zip.open(self._prefix + name) as src, open(target, "wb") as dst:
             while block := src.read(chunk):
                 self._extracted += len(block)
+                written += len(block)
                 if self._extracted > self.max_bytes:
-                    raise InputError(f"decompresses beyond the {self.max_bytes}-byte limit", file=self.path.name)
+                    raise InputError(f"decompresses beyond the {self.max_bytes}-byte limit", file=self.name)
+                if limit is not None and written > limit:
+                    raise InputError(f"is larger than its {describe_size(limit)} limit", file=name)
                 dst.write(block)
 
     def list_folder(self, folder: str) -> list[str]:
@@ -132,6 +152,11 @@ class BundleSource:
         if not names:
             raise InputError("is named in trial.json but is not a folder of the bundle", file=folder + "/")
         return names
+
+
+def describe_size(size: int) -> str:
+    """A byte count as people read it: ``16 MB``, ``146 kB``."""
+    return f"{size / 1024**2:.4g} MB" if size >= 1024**2 else f"{size / 1024:.0f} kB"
 
 
 def extract_bundle(archive: Path, destination: Path, *, max_bytes: int = MAX_UNZIPPED_BYTES) -> Path:

@@ -115,10 +115,11 @@ class _Table:
 
 def _commas_per_line(text: str) -> np.ndarray:
     """How many commas each line of ``text`` holds (lines split at ``\n``), counted in C."""
+    # Positions, not a running count per byte: memory grows with the commas, not 8 bytes per character.
     codes = np.frombuffer(text.encode(), dtype=np.uint8)
-    commas = np.concatenate([[0], np.cumsum(codes == ord(","))])
-    ends = np.concatenate([np.flatnonzero(codes == ord("\n")), [codes.size]])
-    return np.diff(commas[ends], prepend=0)
+    commas = np.flatnonzero(codes == ord(","))
+    ends = np.append(np.flatnonzero(codes == ord("\n")), codes.size)
+    return np.diff(np.searchsorted(commas, ends), prepend=0)
 
 
 def _float(cell: str, file: str, row: int, field: str) -> float:

@@ -44,6 +44,27 @@ class TrialSpec:
         """Video file per camera name, or ``{"stereo": file}`` for a side-by-side stream."""
         return {"stereo": self.stereo_video} if self.stereo_video else dict(self.views or {})
 
+    def named_files(self) -> dict[str, str]:
+        """Each file trial.json names, with its kind (``video``, ``stereo_video``, ``keypoints``, ...)."""
+        named = {"trial.json": "trial_json"}
+        for kind in ("calibration", "frame_times", "encoder", "force_plate", "stereo_video"):
+            if getattr(self, kind):
+                named[getattr(self, kind)] = kind
+        if isinstance(self.keypoints, str):
+            named[self.keypoints] = "keypoints"
+        named.update({name: "video" for name in (self.views or {}).values()})
+        return named
+
+    def named_folders(self) -> tuple[str, ...]:
+        """Folders trial.json names (OpenPose's per-view JSON folders), each ending in ``/``."""
+        folders = self.keypoints.values() if isinstance(self.keypoints, dict) else ()
+        return tuple(folder.rstrip("/") + "/" for folder in folders)
+
+    def unnamed(self, members: list[str]) -> list[str]:
+        """The members of a bundle that trial.json does not name, sorted."""
+        files, folders = self.named_files(), self.named_folders()
+        return sorted(m for m in members if m not in files and not m.startswith(folders))
+
 
 def _refuse_constant(name: str) -> float:
     raise ValueError(f"{name} is not a JSON number")
