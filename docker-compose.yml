@@ -14,6 +14,8 @@ x-app: &app
     AWS_ACCESS_KEY_ID: ${MINIO_ROOT_USER:-aclpress}
     AWS_SECRET_ACCESS_KEY: ${MINIO_ROOT_PASSWORD:-aclpress-secret}
     ACLPRESS_VAR_DIR: /tmp/aclpress
+    # Put a TLS proxy (setting X-Forwarded-Proto) in front and set 1: secure cookies, HSTS, HTTPS redirect.
+    ACLPRESS_HTTPS: ${ACLPRESS_HTTPS:-0}
   depends_on:
     db: {condition: service_healthy}
     redis: {condition: service_started}

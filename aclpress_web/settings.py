@@ -12,6 +12,7 @@ ACLPRESS_MAX_ATTEMPTS, ACLPRESS_SWEEP_EVERY_S, ACLPRESS_SCRATCH_DIR.
 from __future__ import annotations
 
 import secrets
+from datetime import timedelta
 from pathlib import Path
 
 import dj_database_url
@@ -55,6 +56,7 @@ INSTALLED_APPS = [
     "django.contrib.staticfiles",
     "rest_framework",
     "rest_framework.authtoken",
+    "axes",
     "django_filters",
     "drf_spectacular",
     "patients",
@@ -72,6 +74,8 @@ MIDDLEWARE = [
     "django.contrib.auth.middleware.AuthenticationMiddleware",
     "django.contrib.messages.middleware.MessageMiddleware",
     "django.middleware.clickjacking.XFrameOptionsMiddleware",
+    # Last, as django-axes asks: it turns a locked-out login into its 429 page.
+    "axes.middleware.AxesMiddleware",
 ]
 
 ROOT_URLCONF = "aclpress_web.urls"
@@ -102,9 +106,37 @@ if DATABASES["default"]["ENGINE"] == "django.db.backends.sqlite3":
 DEFAULT_AUTO_FIELD = "django.db.models.BigAutoField"
 
 AUTH_PASSWORD_VALIDATORS = [
-    {"NAME": "django.contrib.auth.password_validation.MinimumLengthValidator"},
+    {"NAME": "django.contrib.auth.password_validation.UserAttributeSimilarityValidator"},
+    {"NAME": "django.contrib.auth.password_validation.MinimumLengthValidator", "OPTIONS": {"min_length": 10}},
     {"NAME": "django.contrib.auth.password_validation.CommonPasswordValidator"},
+    {"NAME": "django.contrib.auth.password_validation.NumericPasswordValidator"},
 ]
+# Brute-force protection for the login page, the admin and the token endpoint (django-axes: every
+# route that calls authenticate() with its request). After ACLPRESS_LOGIN_FAILURES wrong passwords
+# from one address for one username, that pair is locked for ACLPRESS_LOGIN_COOLOFF_MIN minutes,
+# the right password included. Per (username, address): a clinic behind one NAT address is not
+# locked out by one person's typos, and nobody can lock a colleague out from elsewhere.
+AUTHENTICATION_BACKENDS = ["axes.backends.AxesStandaloneBackend", "django.contrib.auth.backends.ModelBackend"]
+AXES_FAILURE_LIMIT = env_int("ACLPRESS_LOGIN_FAILURES", 5, minimum=1)
+AXES_COOLOFF_TIME = timedelta(minutes=env_int("ACLPRESS_LOGIN_COOLOFF_MIN", 15, minimum=1))
+AXES_LOCKOUT_PARAMETERS = [["username", "ip_address"]]
+AXES_RESET_ON_SUCCESS = True
+AXES_VERBOSE = False
+# API tokens expire this many hours after they were issued (POST /api/v1/auth/token/ issues a new
+# one; DELETE revokes it).
+ACLPRESS_TOKEN_TTL_H = env_int("ACLPRESS_TOKEN_TTL_H", 24 * 7, minimum=1)
+
+# HTTPS: on by default when DEBUG is off. Behind a TLS proxy that sets X-Forwarded-Proto (the only
+# supported production layout): secure cookies, HSTS, and plain-HTTP requests redirected.
+ACLPRESS_HTTPS = env_bool("ACLPRESS_HTTPS", not DEBUG)
+if ACLPRESS_HTTPS:
+    SESSION_COOKIE_SECURE = CSRF_COOKIE_SECURE = True
+    SECURE_SSL_REDIRECT = True
+    SECURE_PROXY_SSL_HEADER = ("HTTP_X_FORWARDED_PROTO", "https")
+    SECURE_HSTS_SECONDS = env_int("SECURE_HSTS_SECONDS", 365 * 24 * 3600, minimum=0)
+    SECURE_HSTS_INCLUDE_SUBDOMAINS = env_bool("SECURE_HSTS_INCLUDE_SUBDOMAINS", True)
+    SECURE_HSTS_PRELOAD = env_bool("SECURE_HSTS_PRELOAD", True)
+
 LANGUAGE_CODE = "en-gb"
 TIME_ZONE = "UTC"
 USE_TZ = True
@@ -143,7 +175,7 @@ ACLPRESS_MAX_REQUEST_BYTES = env_int("ACLPRESS_MAX_REQUEST_MB", 4096 + 64, minim
 
 REST_FRAMEWORK = {
     "DEFAULT_AUTHENTICATION_CLASSES": [
-        "rest_framework.authentication.TokenAuthentication",
+        "patients.api.authentication.ExpiringTokenAuthentication",
         "rest_framework.authentication.SessionAuthentication",
     ],
     "DEFAULT_PERMISSION_CLASSES": ["rest_framework.permissions.IsAuthenticated"],
@@ -158,6 +190,8 @@ SPECTACULAR_SETTINGS = {
     "TITLE": "AclPress API",
     "VERSION": "1",
     "SERVE_INCLUDE_SCHEMA": False,
+    # Patients' involved leg and trials' leg are one choice set: one enum in the schema.
+    "ENUM_NAME_OVERRIDES": {"LegEnum": "patients.models.Patient.LEGS"},
     "POSTPROCESSING_HOOKS": [
         "drf_spectacular.hooks.postprocess_schema_enums",
         "patients.api.schema.add_error_responses",

@@ -1,10 +1,10 @@
 from django.contrib import admin
 from django.urls import include, path
 from drf_spectacular.views import SpectacularAPIView, SpectacularSwaggerView
-from rest_framework.authtoken.views import obtain_auth_token
 from rest_framework.routers import DefaultRouter
 
 from patients import views as patient_views
+from patients.api.auth import TokenView
 from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, PatientViewSet
 from sessions import pages as session_pages
 from sessions import views as session_views
@@ -35,7 +35,7 @@ urlpatterns = [
     path("accounts/", include("django.contrib.auth.urls")),
     path("admin/", admin.site.urls),
     path("api-auth/", include("rest_framework.urls")),
-    path("api/v1/auth/token/", obtain_auth_token, name="api-token"),
+    path("api/v1/auth/token/", TokenView.as_view(), name="api-token"),
     path("api/v1/cohort/summary/", CohortSummaryView.as_view(), name="cohort-summary"),
     path(
         "api/v1/patients/<int:pk>/progress/",

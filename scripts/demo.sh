@@ -14,7 +14,9 @@ $BIN/python manage.py add_clinic_user "Demo clinic" "$USER_NAME" --password "$PA
 $BIN/python -m estimation synth "$ACLPRESS_VAR_DIR/cohort" --seed 7 --small
 $BIN/python manage.py import_cohort "Demo clinic" "$ACLPRESS_VAR_DIR/cohort"
 
-$BIN/celery -A aclpress_web worker --loglevel warning --concurrency 2 > "$ACLPRESS_VAR_DIR/worker.log" 2>&1 &
+# -B: the embedded beat runs the sweeper, which recovers trials a killed worker or a lost message left.
+$BIN/celery -A aclpress_web worker -B --schedule "$ACLPRESS_VAR_DIR/celerybeat-schedule" --loglevel warning \
+  --concurrency 2 > "$ACLPRESS_VAR_DIR/worker.log" 2>&1 &
 WORKER=$!
 trap 'kill $WORKER 2>/dev/null || true' EXIT
 $BIN/python manage.py wait_for_trials --timeout 600

@@ -8,3 +8,5 @@ os.environ.setdefault("SECRET_KEY", "tests-only-not-secret")
 os.environ.setdefault("ACLPRESS_VAR_DIR", str(Path(__file__).resolve().parent.parent / "var" / "test"))
 # Uploads of one test run never meet another run's files.
 os.environ.setdefault("MEDIA_ROOT", tempfile.mkdtemp(prefix="aclpress-test-media-"))
+# The test servers speak plain HTTP; production's HTTPS settings are checked in test_settings.
+os.environ.setdefault("ACLPRESS_HTTPS", "0")

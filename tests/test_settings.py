@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 from django.core.exceptions import ImproperlyConfigured
+from django.core.management import call_command
+from django.core.management.base import CommandError
 
 from aclpress_web.env import env_bool, env_int
 
@@ -69,3 +71,45 @@ def test_the_embedded_broker_keeps_its_control_files_under_the_var_folder(tmp_pa
     assert done.returncode == 0, done.stderr
     assert not (tmp_path / "control").exists()
     assert (tmp_path / "var" / "broker" / "control" / "celery.exchange").is_file()
+
+
+@pytest.mark.parametrize("password", ["password", "12345678", "1234567890"])
+def test_add_clinic_user_runs_the_password_validators(db, password: str) -> None:
+    """Regression: the command checked only the length, and took ``password`` and ``12345678``."""
+    with pytest.raises(CommandError, match="--password: "):
+        call_command("add_clinic_user", "Some clinic", "therapist", password=password)
+
+
+def test_production_settings_pass_the_deployment_check(tmp_path: Path) -> None:
+    """DEBUG off, HTTPS on by default: secure cookies, HSTS, SSL redirect behind the proxy header."""
+    env = dict(
+        os.environ,
+        DEBUG="0",
+        SECRET_KEY="a-production-secret-" + "x" * 50,
+        ALLOWED_HOSTS="aclpress.example.org",
+        ACLPRESS_VAR_DIR=str(tmp_path),
+        DJANGO_SETTINGS_MODULE="aclpress_web.settings",
+    )
+    env.pop("ACLPRESS_HTTPS")
+    done = subprocess.run(
+        [sys.executable, "manage.py", "check", "--deploy", "--fail-level", "WARNING"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "no issues" in done.stdout
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{"ACLPRESS_HEARTBEAT_S": "30", "ACLPRESS_STALE_RUN_S": "60"}],
+)
+def test_start_up_refuses_a_stale_limit_under_three_heartbeats(changes: dict[str, str], tmp_path) -> None:
+    env = dict(os.environ, DJANGO_SETTINGS_MODULE="aclpress_web.settings", ACLPRESS_VAR_DIR=str(tmp_path), **changes)
+    done = subprocess.run(
+        [sys.executable, "-c", "import django; django.setup()"], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert done.returncode != 0 and "must be at least three heartbeats" in done.stderr

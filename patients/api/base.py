@@ -11,6 +11,8 @@ import copy
 
 from django.core.exceptions import ValidationError as DjangoValidationError
 from django.db import IntegrityError
+from drf_spectacular.types import OpenApiTypes
+from drf_spectacular.utils import extend_schema_field
 from rest_framework import mixins, serializers, viewsets
 from rest_framework.exceptions import APIException
 from rest_framework.response import Response
@@ -80,6 +82,7 @@ class ClinicScopedModelViewSet(
     http_method_names = ["get", "post", "patch", "delete", "head", "options"]
 
 
+@extend_schema_field(OpenApiTypes.INT)
 class ScopedRelatedField(serializers.PrimaryKeyRelatedField):
     """A related object of the caller's clinics; any other id reads as not existing."""
 

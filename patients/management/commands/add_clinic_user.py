@@ -1,4 +1,6 @@
 from django.contrib.auth import get_user_model
+from django.contrib.auth.password_validation import validate_password
+from django.core.exceptions import ValidationError
 from django.core.management.base import BaseCommand, CommandError
 from django.db import transaction
 
@@ -16,10 +18,12 @@ class Command(BaseCommand):
 
     @transaction.atomic
     def handle(self, clinic, username, password, admin, **options):
-        if len(password) < 8:
-            raise CommandError("--password must have at least 8 characters")
         clinic_obj, created = Clinic.objects.get_or_create(name=clinic)
         user, _ = get_user_model().objects.get_or_create(username=username)
+        try:
+            validate_password(password, user)  # the configured validators, as the admin's forms run them
+        except ValidationError as exc:
+            raise CommandError("--password: " + " ".join(exc.messages)) from exc
         user.set_password(password)
         user.is_staff = user.is_staff or admin
         user.save()
