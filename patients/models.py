@@ -11,6 +11,7 @@ from django.core.exceptions import ValidationError
 from django.core.files.base import ContentFile
 from django.core.validators import MaxValueValidator, MinValueValidator, RegexValidator
 from django.db import models
+from django.utils import timezone
 
 import estimation
 
@@ -39,14 +40,31 @@ def clinic_ids(user) -> list[int]:
     return list(Membership.objects.filter(user=user).values_list("clinic_id", flat=True))
 
 
+def admin_clinic_ids(user) -> list[int]:
+    """The clinics where ``user`` is a clinic admin: members, machines and deletions are theirs."""
+    if user is None or not user.is_authenticated:
+        return []
+    return list(Membership.objects.filter(user=user, role=Membership.ADMIN).values_list("clinic_id", flat=True))
+
+
 class ClinicScopedQuerySet(models.QuerySet):
     """Rows of the caller's clinics: pages and API alike call :meth:`for_user`, so another clinic's row is a 404.
 
-    Each model names the lookup from itself to its clinic in ``CLINIC_PATH``.
+    Each model names the lookup from itself to its clinic in ``CLINIC_PATH``, and, where it is a
+    patient's data, the lookup prefix to its patient in ``PATIENT_PATH`` (archived patients hide).
     """
 
-    def for_user(self, user) -> ClinicScopedQuerySet:
-        return self.filter(**{f"{self.model.CLINIC_PATH}__in": clinic_ids(user)})
+    def for_user(self, user, *, archived: bool = False) -> ClinicScopedQuerySet:
+        """The caller's clinics' rows; an archived patient's rows only when ``archived`` is asked for."""
+        rows = self.filter(**{f"{self.model.CLINIC_PATH}__in": clinic_ids(user)})
+        patient = getattr(self.model, "PATIENT_PATH", None)
+        if patient is not None and not archived:
+            rows = rows.filter(**{f"{patient}archived_at": None})
+        return rows
+
+    def administered_by(self, user) -> ClinicScopedQuerySet:
+        """Rows of the clinics where ``user`` is a clinic admin."""
+        return self.filter(**{f"{self.model.CLINIC_PATH}__in": admin_clinic_ids(user)})
 
 
 class Clinic(models.Model):
@@ -178,6 +196,7 @@ class Machine(models.Model):
 
 class Patient(models.Model):
     CLINIC_PATH = "clinic"
+    PATIENT_PATH = ""
     GROUPS = [("aclr", "ACL reconstruction"), ("control", "Control")]
     LEGS = [("left", "Left"), ("right", "Right")]
     SEXES = [("female", "Female"), ("male", "Male"), ("other", "Other"), ("unknown", "Not recorded")]
@@ -199,6 +218,8 @@ class Patient(models.Model):
     surgery_date = models.DateField(null=True, blank=True)
     created = models.DateTimeField(auto_now_add=True)
     modified = models.DateTimeField(auto_now=True)
+    #: Deleting a patient archives it: hidden everywhere, nothing removed, restorable by a clinic admin.
+    archived_at = models.DateTimeField(null=True, blank=True, db_index=True)
 
     objects = ClinicScopedQuerySet.as_manager()
 
@@ -218,6 +239,14 @@ class Patient(models.Model):
         same_code = Patient.objects.filter(clinic_id=self.clinic_id, code=self.code).exclude(pk=self.pk)
         if self.clinic_id is not None and same_code.exists():
             raise ValidationError({"code": "another patient of this clinic has this code"})
+
+    def archive(self) -> None:
+        self.archived_at = timezone.now()
+        self.save(update_fields=["archived_at", "modified"])
+
+    def restore(self) -> None:
+        self.archived_at = None
+        self.save(update_fields=["archived_at", "modified"])
 
     def _check_surgery_date(self) -> None:
         # Rehabilitation follows surgery: a date ahead of today, or before the patient was born, is a typo.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from django import forms
 from django.contrib.auth.decorators import login_required
+from django.core.exceptions import PermissionDenied
 from django.shortcuts import get_object_or_404, redirect, render
 
 from .models import AuditEvent, Clinic, Machine, Patient
@@ -51,6 +52,8 @@ def patient_edit(request, pk: int | None = None):
 @login_required
 def machine_edit(request, pk: int):
     machine = get_object_or_404(Machine.objects.for_user(request.user), pk=pk)
+    if request.method == "POST" and not Machine.objects.administered_by(request.user).filter(pk=pk).exists():
+        raise PermissionDenied("only a clinic admin may change a machine")
     form = MachineForm(request.POST or None, request.FILES or None, instance=machine)
     if request.method == "POST" and form.is_valid():
         saved = form.save(commit=False)

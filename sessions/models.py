@@ -8,6 +8,8 @@ from django.conf import settings
 from django.core.exceptions import ValidationError
 from django.core.validators import MaxValueValidator, MinValueValidator
 from django.db import IntegrityError, models, transaction
+from django.db.models.signals import post_delete
+from django.dispatch import receiver
 from django.utils import timezone
 
 from patients.models import ClinicScopedQuerySet, Machine, Patient, within
@@ -18,6 +20,7 @@ LAST_WEEK = 52
 
 class Session(models.Model):
     CLINIC_PATH = "patient__clinic"
+    PATIENT_PATH = "patient__"
 
     patient = models.ForeignKey(Patient, on_delete=models.CASCADE, related_name="sessions")
     date = models.DateField()
@@ -61,6 +64,7 @@ class Trial(models.Model):
     STATUSES = [(s, s) for s in (UPLOADED, QUEUED, RUNNING, DONE, FAILED)]
     LEGS = [("left", "Left"), ("right", "Right")]
     CLINIC_PATH = "session__patient__clinic"
+    PATIENT_PATH = "session__patient__"
 
     session = models.ForeignKey(Session, on_delete=models.CASCADE, related_name="trials")
     leg = models.CharField(max_length=5, choices=LEGS)
@@ -277,3 +281,11 @@ class UploadKey(models.Model):
         except IntegrityError:
             return False
         return True
+
+
+@receiver(post_delete, sender=TrialFile)
+def _delete_stored_file(sender, instance: TrialFile, **kwargs) -> None:
+    """A trial's or an overlay's file leaves storage with its row, once the deletion is committed."""
+    storage, name = instance.file.storage, instance.file.name
+    if name:
+        transaction.on_commit(lambda: storage.delete(name))

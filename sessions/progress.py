@@ -114,6 +114,8 @@ def cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
     Two queries whatever the clinics' size: the trials' summary columns, and the ACLR
     patients' involved legs.
     """
-    rows = _summaries(_done(session__patient__clinic__in=clinic_ids), leave_out=_INTERVAL)
-    involved = dict(Patient.objects.filter(clinic__in=clinic_ids, group="aclr").values_list("pk", "involved_leg"))
+    current = {"session__patient__clinic__in": clinic_ids, "session__patient__archived_at": None}
+    rows = _summaries(_done(**current), leave_out=_INTERVAL)
+    patients = Patient.objects.filter(clinic__in=clinic_ids, group="aclr", archived_at=None)
+    involved = dict(patients.values_list("pk", "involved_leg"))
     return {"format": "aclpress-cohort-result/1", "table1": table_one(rows), "trends": cohort_trends(rows, involved)}

@@ -69,6 +69,8 @@ def trial_overlay(request, pk: int, file_id: int):
     record = trial.files.filter(pk=file_id, kind=TrialFile.OVERLAY).first()
     if record is None:
         raise Http404("no such overlay frame")
+    what = f"overlay {record.name} of trial {trial.pk}"
+    AuditEvent.record(request.user, trial.session.patient, AuditEvent.VIEW, what)
     return FileResponse(record.file.open("rb"), content_type="image/png")
 
 
@@ -78,6 +80,7 @@ def trial_rerun(request, pk: int):
     trial = _trial(request, pk)
     if trial.status != Trial.RUNNING:
         enqueue(trial, reprocess=True)
+        AuditEvent.record(request.user, trial.session.patient, AuditEvent.CHANGE, f"trial {trial.pk} re-run")
     return redirect("page-trial", pk=trial.pk)
 
 

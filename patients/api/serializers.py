@@ -6,11 +6,13 @@ from patients.api.base import ClinicScopedModelSerializer, ScopedRelatedField
 from patients.models import Clinic, Machine, Patient
 
 
-class ClinicSerializer(serializers.ModelSerializer):
+class ClinicSerializer(ClinicScopedModelSerializer):
+    default_machine = ScopedRelatedField(Machine, required=False, allow_null=True)
+
     class Meta:
         model = Clinic
         fields = ["id", "name", "symmetry_threshold_pct", "default_machine"]
-        read_only_fields = ["name", "default_machine"]
+        read_only_fields = ["name"]
 
 
 class MachineSerializer(ClinicScopedModelSerializer):

@@ -1,16 +1,24 @@
 from __future__ import annotations
 
+from drf_spectacular.utils import extend_schema
 from rest_framework import mixins, serializers, viewsets
+from rest_framework.decorators import action
+from rest_framework.exceptions import PermissionDenied
+from rest_framework.response import Response
 
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.api.filters import AuditEventFilter, MachineFilter, PatientFilter
 from patients.api.serializers import ClinicSerializer, MachineSerializer, PatientSerializer
-from patients.models import AuditEvent, Clinic, Machine, Membership, Patient
+from patients.models import AuditEvent, Clinic, Machine, Membership, Patient, admin_clinic_ids
 
 
-class ClinicViewSet(mixins.ListModelMixin, mixins.RetrieveModelMixin, ClinicScopedViewSet):
-    queryset = Clinic.objects.all()
+class ClinicViewSet(mixins.ListModelMixin, mixins.RetrieveModelMixin, mixins.UpdateModelMixin, ClinicScopedViewSet):
+    """The caller's clinics; an admin may PATCH the symmetry threshold and the default machine."""
+
+    queryset = Clinic.objects.select_related("default_machine")
     serializer_class = ClinicSerializer
+    http_method_names = ["get", "patch", "head", "options"]
+    admin_actions = {"partial_update"}
 
 
 class MachineViewSet(
@@ -24,8 +32,11 @@ class MachineViewSet(
     serializer_class = MachineSerializer
     filterset_class = MachineFilter
     http_method_names = ["get", "post", "patch", "head", "options"]
+    admin_actions = {"create", "partial_update"}
 
     def perform_create(self, serializer):
+        if serializer.validated_data["clinic"].pk not in admin_clinic_ids(self.request.user):
+            raise PermissionDenied("only a clinic admin may add machines")
         machine = serializer.save()
         machine.clinic.adopt_if_first(machine)
 
@@ -37,6 +48,25 @@ class PatientViewSet(ClinicScopedModelViewSet):
     serializer_class = PatientSerializer
     filterset_class = PatientFilter
     patient_path = ""
+    admin_actions = {"destroy", "restore"}
+
+    def get_queryset(self):
+        if self.action == "restore":
+            return Patient.objects.for_user(self.request.user, archived=True).exclude(archived_at=None)
+        return super().get_queryset()
+
+    def perform_destroy(self, instance):
+        """DELETE archives: the patient and all their data hide, and a clinic admin can restore them."""
+        self.audit(instance, AuditEvent.DELETE, f"patient {instance.pk} archived")
+        instance.archive()
+
+    @extend_schema(request=None, responses={200: PatientSerializer})
+    @action(detail=True, methods=["post"])
+    def restore(self, request, pk=None):
+        patient = self.get_object()
+        patient.restore()
+        self.audit(patient, AuditEvent.CHANGE, f"patient {patient.pk} restored")
+        return Response(self.get_serializer(patient).data)
 
 
 class AuditEventSerializer(serializers.ModelSerializer):

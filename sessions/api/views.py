@@ -49,6 +49,7 @@ class SessionViewSet(ClinicScopedModelViewSet):
     serializer_class = SessionSerializer
     filterset_class = SessionFilter
     patient_path = "patient"
+    admin_actions = {"destroy"}
 
 
 IDEMPOTENCY_HELP = (
@@ -84,6 +85,7 @@ class TrialViewSet(
     filterset_class = TrialFilter
     patient_path = "session.patient"
     http_method_names = ["get", "post", "delete", "head", "options"]
+    admin_actions = {"destroy"}
 
     @extend_schema(
         request=TrialUploadSerializer,
@@ -127,6 +129,7 @@ class TrialViewSet(
         if trial.status == Trial.RUNNING:
             return Response({"detail": "the trial is being estimated now"}, status=status.HTTP_409_CONFLICT)
         enqueue(trial, reprocess=trial.current_run_id is not None or trial.status == Trial.FAILED)
+        self.audit(trial, AuditEvent.CHANGE, f"trial {trial.pk} queued for estimation")
         trial.refresh_from_db()
         return Response(TrialSerializer(trial, context={"request": request}).data, status=status.HTTP_202_ACCEPTED)
 
