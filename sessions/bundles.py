@@ -77,8 +77,14 @@ def unpack_upload(
     if bundle is not None:
         if files:
             raise InputError("send either a bundle zip or single files, not both", field="bundle")
-        archive = folder.parent / "upload.zip"
-        _copy(bundle.chunks(_CHUNK), archive, limits.video_bytes + limits.table_bytes, bundle.name)
+        zip_limit = limits.video_bytes + limits.table_bytes
+        if bundle.size > zip_limit:
+            raise InputError(f"is larger than its {zip_limit // 1024**2} MB limit", file=bundle.name)
+        if hasattr(bundle, "temporary_file_path"):
+            archive = Path(bundle.temporary_file_path())  # already on disk: read it in place, no second copy
+        else:
+            archive = folder.parent / "upload.zip"
+            _copy(bundle.chunks(_CHUNK), archive, zip_limit, bundle.name)
         folder.mkdir(parents=True, exist_ok=True)
         return extract_upload(archive, folder, limits=limits, name=bundle.name)
     if "trial_json" not in files:

@@ -24,7 +24,11 @@ def _routes(world) -> dict[str, tuple[str, str, dict]]:
         "delete trial": ("delete", f"/api/v1/trials/{trial.pk}/", {}),
         "create patient": ("post", "/api/v1/patients/", {"code": "P77", "group": "control"}),
         "change patient": ("patch", f"/api/v1/patients/{world['patient_a'].pk}/", {"mass_kg": 80}),
-        "create session": ("post", "/api/v1/sessions/", {"patient": world["patient_a"].pk, "week": 2, "date": "2026-01-12"}),
+        "create session": (
+            "post",
+            "/api/v1/sessions/",
+            {"patient": world["patient_a"].pk, "week": 2, "date": "2026-01-12"},
+        ),
         "process trial": ("post", f"/api/v1/trials/{trial.pk}/process/", {}),
     }
 

@@ -91,6 +91,7 @@ def test_production_settings_pass_the_deployment_check(tmp_path: Path) -> None:
         DJANGO_SETTINGS_MODULE="aclpress_web.settings",
     )
     env.pop("ACLPRESS_HTTPS")
+    env.pop("DJANGO_ALLOW_ASYNC_UNSAFE", None)  # set for the browser tests' live server, never in deployment
     done = subprocess.run(
         [sys.executable, "manage.py", "check", "--deploy", "--fail-level", "WARNING"],
         cwd=ROOT,

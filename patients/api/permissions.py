@@ -16,11 +16,11 @@ class ClinicRolePermission(BasePermission):
     message = "only a clinic admin may do this"
 
     def has_permission(self, request, view) -> bool:
-        if view.action == "create" and "create" in getattr(view, "admin_actions", ()):
+        if getattr(view, "action", None) == "create" and "create" in getattr(view, "admin_actions", ()):
             return bool(admin_clinic_ids(request.user))
         return True
 
     def has_object_permission(self, request, view, obj) -> bool:
-        if view.action not in getattr(view, "admin_actions", ()):
+        if getattr(view, "action", None) not in getattr(view, "admin_actions", ()):
             return True
         return type(obj).objects.administered_by(request.user).filter(pk=obj.pk).exists()

@@ -1,0 +1,228 @@
+"""The fault harness: kill real workers and a real Redis mid-trial; nothing is lost, stuck or done twice.
+
+PostgreSQL (the integration pass's), a Redis this test starts on its own port (without
+persistence, so a restart loses what it held), and real Celery workers with an embedded beat,
+each in its own process group. Rounds of faults, each while a trial is running:
+
+- kill -9 of a pool process, of the worker's main process, and of its whole process group;
+- a broker restart that loses the queued messages;
+- the broker down while a trial is uploaded (in a separate process, as a web request would be).
+
+After the last fault every trial must be done within two minutes. The counts are printed.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from django.conf import settings
+from django.db import connection
+
+from sessions.bundles import import_path
+from sessions.models import EstimationRun, Trial
+
+pytestmark = [pytest.mark.integration, pytest.mark.django_db(transaction=True)]
+ROOT = Path(__file__).resolve().parent.parent
+RECOVERY_S = 120
+#: Short timings, so a stale run is noticed in seconds (production: 10 s beats, 60 s stale).
+TIMINGS = {
+    "ACLPRESS_HEARTBEAT_S": "1",
+    "ACLPRESS_STALE_RUN_S": "4",
+    "ACLPRESS_SWEEP_EVERY_S": "1",
+    "ACLPRESS_REDISPATCH_S": "6",
+    "ACLPRESS_MAX_ATTEMPTS": "10",
+}
+
+
+class Redis:
+    """A redis-server on a free port, with nothing kept on disk."""
+
+    def __init__(self, folder: Path) -> None:
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            self.port = probe.getsockname()[1]
+        self.folder, self.process = folder, None
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+    def start(self) -> None:
+        self.process = subprocess.Popen(
+            [
+                "redis-server",
+                "--port",
+                str(self.port),
+                "--bind",
+                "127.0.0.1",
+                "--save",
+                "",
+                "--appendonly",
+                "no",
+                "--dir",
+                str(self.folder),
+            ],
+            stdout=subprocess.DEVNULL,
+        )
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", self.port)) == 0:
+                    return
+            time.sleep(0.1)
+        raise AssertionError("redis-server did not start")
+
+    def stop(self) -> None:
+        self.process.kill()
+        self.process.wait()
+
+
+def _env(broker: str) -> dict[str, str]:
+    db = settings.DATABASES["default"]
+    url = f"postgres://{db['USER']}@{db['HOST']}:{db['PORT']}/{connection.settings_dict['NAME']}"
+    return dict(os.environ, DATABASE_URL=url, CELERY_BROKER_URL=broker, **TIMINGS)
+
+
+class Worker:
+    """A worker with an embedded beat, in a process group of its own."""
+
+    def __init__(self, broker: str, folder: Path) -> None:
+        self.broker, self.folder, self.process, self.starts = broker, folder, None, 0
+
+    def start(self) -> None:
+        self.starts += 1
+        log = self.folder / f"worker-{self.starts}.log"
+        self.process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "celery",
+                "-A",
+                "aclpress_web",
+                "worker",
+                "-B",
+                "--schedule",
+                str(self.folder / f"beat-{self.starts}"),
+                "--concurrency",
+                "2",
+                "-l",
+                "info",
+                "--without-gossip",
+                "--without-mingle",
+                "--without-heartbeat",
+            ],
+            cwd=ROOT,
+            env=_env(self.broker),
+            stdout=open(log, "wb"),
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        deadline = time.monotonic() + 60
+        while b"ready." not in log.read_bytes():
+            if self.process.poll() is not None or time.monotonic() > deadline:
+                raise AssertionError(f"the worker did not start:\n{log.read_text()}")
+            time.sleep(0.1)
+
+    def children(self) -> list[int]:
+        found = subprocess.run(["pgrep", "-P", str(self.process.pid)], capture_output=True, text=True).stdout
+        return [int(pid) for pid in found.split()]
+
+    def kill_group(self) -> None:
+        os.killpg(self.process.pid, signal.SIGKILL)
+        self.process.wait()
+
+    def stop(self) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.kill_group()
+
+
+def _wait_until_running(seconds: float = 30) -> None:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if Trial.objects.filter(status=Trial.RUNNING).exists():
+            return
+        time.sleep(0.01)
+    raise AssertionError("no trial started running")
+
+
+def _upload_while_broker_down(bundle: Path, session_id: int, broker: str) -> None:
+    """What a web request does (store, then enqueue), in a process whose broker is down."""
+    code = (
+        "import django; django.setup()\n"
+        "from pathlib import Path\n"
+        "from sessions.bundles import import_path\nfrom sessions.dispatch import enqueue\n"
+        "from sessions.models import Session\n"
+        f"trial = import_path(Session.objects.get(pk={session_id}), Path({str(bundle)!r}))\n"
+        "assert enqueue(trial)\n"
+    )
+    env = dict(_env(broker), DJANGO_SETTINGS_MODULE="aclpress_web.settings")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_bundle, tmp_path, capsys) -> None:
+    redis = Redis(tmp_path)
+    redis.start()
+    worker = Worker(redis.url, tmp_path)
+    session = clinic_world["session_a"]
+
+    def queue_batch(count: int) -> None:
+        for _ in range(count):
+            import_path(session, trial_bundle).queue()  # dispatched by the worker's sweeps
+
+    faults = []
+    try:
+        queue_batch(12)
+        worker.start()
+        for _round in range(2):
+            _wait_until_running()
+            os.kill(worker.children()[0], signal.SIGKILL)
+            faults.append("kill -9 pool process")
+            _wait_until_running()
+            os.kill(worker.process.pid, signal.SIGKILL)
+            faults.append("kill -9 main process")
+            worker.process.wait()
+            queue_batch(6)
+            worker.start()
+            _wait_until_running()
+            worker.kill_group()
+            faults.append("kill -9 process group")
+            queue_batch(6)
+            worker.start()
+        queue_batch(10)
+        time.sleep(1)  # the sweeps hand these to the broker, which then loses them
+        redis.stop()
+        redis.start()
+        faults.append("broker restart without persistence")
+        redis.stop()
+        _upload_while_broker_down(trial_bundle, session.pk, redis.url)
+        faults.append("broker down during an upload")
+        redis.start()
+        last_fault = time.monotonic()
+        while time.monotonic() - last_fault < RECOVERY_S:
+            if not Trial.objects.exclude(status=Trial.DONE).exists():
+                break
+            time.sleep(0.5)
+        recovered_s = time.monotonic() - last_fault
+    finally:
+        worker.stop()
+        redis.stop()
+    trials = Trial.objects.count()
+    done = Trial.objects.filter(status=Trial.DONE).count()
+    stuck = Trial.objects.filter(status__in=[Trial.QUEUED, Trial.RUNNING]).count()
+    lost = trials - done - stuck
+    twice = sum(1 for trial in Trial.objects.all() if trial.runs.filter(status=EstimationRun.DONE).count() > 1)
+    with capsys.disabled():
+        print(
+            f"\nfault harness: {len(faults)} faults, {trials} trials: {done} done, {lost} lost, {stuck} stuck, "
+            f"{twice} done twice; all done {recovered_s:.1f} s after the last fault"
+        )
+    assert (lost, stuck, twice) == (0, 0, 0)
+    assert recovered_s < RECOVERY_S
