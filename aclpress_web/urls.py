@@ -46,3 +46,6 @@ urlpatterns = [
     path("api/schema/", SpectacularAPIView.as_view(), name="schema"),
     path("api/docs/", SpectacularSwaggerView.as_view(url_name="schema"), name="api-docs"),
 ]
+
+handler404 = "aclpress_web.errors.not_found"
+handler500 = "aclpress_web.errors.server_error"

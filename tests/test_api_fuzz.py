@@ -3,6 +3,10 @@
 It runs in the integration pass (PostgreSQL: its errors, such as a time-zone offset out of range,
 are the ones a client meets) on the in-process WSGI app, as a clinic admin with a token, so every
 route is reached past authentication. ``ACLPRESS_FUZZ_EXAMPLES`` bounds the cases per operation.
+
+Every check runs except "positive data acceptance": a schema cannot say "a session of your
+clinic" or "a zip holding a valid trial bundle", so a body that is valid by the schema but names
+a missing session or carries random bytes as a bundle is rightly a 400.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from django.contrib.auth import get_user_model
 from django.core.wsgi import get_wsgi_application
 from hypothesis import HealthCheck, settings
 from rest_framework.authtoken.models import Token
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from patients.models import Clinic, Machine, Membership, Patient
 from sessions.models import Session
@@ -24,26 +29,25 @@ pytestmark = [pytest.mark.integration, pytest.mark.django_db(transaction=True)]
 EXAMPLES = int(os.environ.get("ACLPRESS_FUZZ_EXAMPLES", "25"))
 
 
-@pytest.fixture()
-def api_schema():
-    return schemathesis.openapi.from_wsgi("/api/schema/?format=json", get_wsgi_application())
-
-
-schema = schemathesis.pytest.from_fixture("api_schema")
+# Loaded at collection (pytest-django has set Django up by then; the schema view needs no database).
+# Not schemathesis.pytest.from_fixture: 4.32 reads a node attribute that pytest 9 no longer has.
+schema = schemathesis.openapi.from_wsgi("/api/schema/?format=json", get_wsgi_application())
 
 
 @pytest.fixture()
-def admin_token() -> str:
+def admin() -> object:
     user = get_user_model().objects.create_user("fuzz-admin", password="fuzz-admin-pass-1")
     clinic = Clinic.objects.create(name="Fuzz clinic")
     Membership.objects.create(user=user, clinic=clinic, role=Membership.ADMIN)
     clinic.adopt_if_first(Machine.objects.create(clinic=clinic, name="MD-122"))
     patient = Patient.objects.create(clinic=clinic, code="F01", group="aclr", involved_leg="left")
     Session.objects.create(patient=patient, week=1, date=datetime.date(2026, 1, 5))
-    return Token.objects.create(user=user).key
+    return user
 
 
 @schema.parametrize()
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
-def test_the_api_never_answers_5xx_and_matches_its_schema(case, admin_token) -> None:
-    case.call_and_validate(headers={"Authorization": f"Token {admin_token}"})
+def test_the_api_never_answers_5xx_and_matches_its_schema(case, admin) -> None:
+    # A token per case: the fuzzer's own DELETE /auth/token/ revokes the one it is sent with.
+    token, _ = Token.objects.get_or_create(user=admin)
+    case.call_and_validate(headers={"Authorization": f"Token {token.key}"}, excluded_checks=[positive_data_acceptance])

@@ -95,12 +95,16 @@ def test_it_answers_400_to_bad_query_parameters(clinic_world, query: str) -> Non
 def test_it_answers_another_clinics_id_in_a_filter_as_a_missing_one(clinic_world) -> None:
     """Regression: ``?session=<another clinic's>`` gave 200 and ``?session=<missing>`` 400: an existence oracle."""
     owner = _owner(clinic_world)
-    theirs = owner.get(f"/api/v1/trials/?session={clinic_world['session_b'].pk}")
-    missing = owner.get("/api/v1/trials/?session=999999")
-    assert theirs.status_code == missing.status_code == 400
-    assert theirs.json() == missing.json()
-    for path in ("/api/v1/sessions/?patient=", "/api/v1/audit/?patient="):
-        assert owner.get(f"{path}{clinic_world['patient_b'].pk}").json() == owner.get(f"{path}999999").json()
+    for path, theirs in (
+        ("/api/v1/trials/?session=", clinic_world["session_b"].pk),
+        ("/api/v1/sessions/?patient=", clinic_world["patient_b"].pk),
+        ("/api/v1/audit/?patient=", clinic_world["patient_b"].pk),
+        ("/api/v1/patients/?clinic=", clinic_world["clinic_b"].pk),
+    ):
+        their_answer, missing = owner.get(f"{path}{theirs}"), owner.get(f"{path}999999")
+        assert their_answer.status_code == missing.status_code == 200
+        assert their_answer.json() == missing.json() and missing.json()["count"] == 0
+    assert owner.get(f"/api/v1/sessions/?patient={clinic_world['patient_a'].pk}").json()["count"] == 1
 
 
 def test_it_survives_a_nul_in_the_patient_search(clinic_world, client) -> None:

@@ -11,8 +11,9 @@ from datetime import timedelta
 
 from django.conf import settings
 from drf_spectacular.utils import extend_schema
-from rest_framework import exceptions, status
+from rest_framework import exceptions, serializers, status
 from rest_framework.authtoken.models import Token
+from rest_framework.authtoken.serializers import AuthTokenSerializer
 from rest_framework.authtoken.views import ObtainAuthToken
 from rest_framework.permissions import AllowAny
 from rest_framework.response import Response
@@ -20,10 +21,18 @@ from rest_framework.response import Response
 from .authentication import token_expired
 
 
+class _Credentials(AuthTokenSerializer):
+    username = serializers.CharField(label="Username", min_length=1, max_length=150, write_only=True)
+    password = serializers.CharField(
+        label="Password", min_length=1, max_length=4096, write_only=True, trim_whitespace=False
+    )
+
+
 class TokenView(ObtainAuthToken):
     permission_classes = [AllowAny]
+    serializer_class = _Credentials
 
-    @extend_schema(responses={200: dict})
+    @extend_schema(request=_Credentials, responses={200: dict})
     def post(self, request, *args, **kwargs):
         serializer = self.serializer_class(data=request.data, context={"request": request})
         if not serializer.is_valid():

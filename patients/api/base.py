@@ -15,6 +15,7 @@ from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import extend_schema_field
 from rest_framework import mixins, serializers, viewsets
 from rest_framework.exceptions import APIException
+from rest_framework.renderers import JSONRenderer
 from rest_framework.response import Response
 from rest_framework.views import exception_handler as drf_exception_handler
 
@@ -39,9 +40,16 @@ class ClinicScopedViewSet(viewsets.GenericViewSet):
 
 
 def exception_handler(exc, context):
-    """DRF's handler, and a 409 for a database constraint that two racing clients met past ``clean()``."""
+    """DRF's handler; a 409 for a database constraint that two racing clients met past ``clean()``.
+
+    Errors are JSON even where the client asked for CSV (``?format=csv``): a CSV file of an
+    error would be read as data.
+    """
     if isinstance(exc, IntegrityError):
         exc = Conflict()
+    request = context.get("request")
+    if request is not None and getattr(request, "accepted_media_type", "").startswith("text/csv"):
+        request.accepted_renderer, request.accepted_media_type = JSONRenderer(), "application/json"
     return drf_exception_handler(exc, context)
 
 

@@ -1,8 +1,9 @@
 """Filtersets of the patients app, and the pieces every app's filtersets share.
 
-Foreign-key filters choose only among the caller's clinics' rows, so another clinic's id and
-a missing id answer alike (400, "not one of the available choices"): a filter is no oracle
-for what exists elsewhere.
+A foreign-key filter is a plain id matched inside the caller's already scoped rows: another
+clinic's id and a missing id answer alike (200, an empty page), so a filter is no oracle for
+what exists elsewhere. (django-filter's choice filters checked the id against every row of the
+table: 200 for another clinic's id, 400 for a missing one.)
 """
 
 from __future__ import annotations
@@ -12,16 +13,31 @@ from datetime import timedelta
 import django_filters
 from django import forms
 from django_filters.fields import IsoDateTimeField
+from drf_spectacular.types import OpenApiTypes
+from drf_spectacular.utils import extend_schema_field
 
-from patients.models import AuditEvent, Clinic, Machine, Patient
+from patients.models import AuditEvent, Machine, Patient
 
 #: Real time zones lie within UTC-12 .. UTC+14; PostgreSQL refuses offsets past 15:59.
 _MAX_OFFSET = timedelta(hours=14)
 
 
-def scoped(model):
-    """A ``queryset`` for a ``ModelChoiceFilter``: the model's rows of the caller's clinics."""
-    return lambda request: model.objects.for_user(request.user if request else None)
+@extend_schema_field(OpenApiTypes.INT)
+class IdFilter(django_filters.NumberFilter):
+    """A related object's id; matched within the caller's rows, so any id that is not theirs matches nothing."""
+
+    field_class = forms.IntegerField
+
+
+class StrictFilterSet(django_filters.FilterSet):
+    """A filter sent empty (``?status=``) is an error, as the schema says, not a filter left out."""
+
+    def is_valid(self) -> bool:
+        valid = super().is_valid()
+        empty = [name for name in self.filters if name in self.data and self.data.get(name) == ""]
+        for name in empty:
+            self.form.add_error(name, "must not be empty; leave the parameter out instead")
+        return valid and not empty
 
 
 class _SaneIsoDateTimeField(IsoDateTimeField):
@@ -38,25 +54,25 @@ class SaneIsoDateTimeFilter(django_filters.IsoDateTimeFilter):
     field_class = _SaneIsoDateTimeField
 
 
-class MachineFilter(django_filters.FilterSet):
-    clinic = django_filters.ModelChoiceFilter(queryset=scoped(Clinic))
+class MachineFilter(StrictFilterSet):
+    clinic = IdFilter()
 
     class Meta:
         model = Machine
         fields = ["clinic"]
 
 
-class PatientFilter(django_filters.FilterSet):
-    clinic = django_filters.ModelChoiceFilter(queryset=scoped(Clinic))
+class PatientFilter(StrictFilterSet):
+    clinic = IdFilter()
 
     class Meta:
         model = Patient
         fields = ["clinic", "group", "involved_leg"]
 
 
-class AuditEventFilter(django_filters.FilterSet):
-    clinic = django_filters.ModelChoiceFilter(queryset=scoped(Clinic))
-    patient = django_filters.ModelChoiceFilter(queryset=scoped(Patient))
+class AuditEventFilter(StrictFilterSet):
+    clinic = IdFilter()
+    patient = IdFilter()
 
     class Meta:
         model = AuditEvent

@@ -16,18 +16,24 @@ _MEANING = {
     "401": "no credentials, or a wrong or expired token",
     "404": "no such object in the caller's clinics, or a page past the end",
     "409": "the object's state or another record conflicts with the request",
+    "413": "the request is larger than the server's limit",
+    "415": "the body's content type is not one this operation takes",
     "429": "too many attempts; wait and retry",
 }
+#: Operations that also answer CSV (``?format=csv``).
+_CSV = ("/progress/", "/cohort/summary/")
 
 
-def _codes(path: str, method: str, operation: dict) -> list[str]:
+def _codes(path: str, method: str) -> list[str]:
     codes = ["400", "401"]
     if "{" in path or method == "get":
         codes.append("404")
     if method in ("post", "patch", "delete") or path.endswith("/results/"):  # results: 409 until done
         codes.append("409")
+    if method in ("post", "patch"):
+        codes += ["413", "415"]
     if path.endswith("/auth/token/"):
-        codes = ["400", "429"]
+        codes = ["400", "401", "413", "415", "429"]
     return codes
 
 
@@ -35,6 +41,8 @@ def add_error_responses(result, generator, request, public):
     for path, operations in result.get("paths", {}).items():
         for method, operation in operations.items():
             responses = operation.setdefault("responses", {})
-            for code in _codes(path, method, operation):
+            for code in _codes(path, method):
                 responses.setdefault(code, {**_ERROR, "description": _MEANING[code]})
+            if path.endswith(_CSV) and "200" in responses:
+                responses["200"].setdefault("content", {})["text/csv"] = {"schema": {"type": "string"}}
     return result

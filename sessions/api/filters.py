@@ -1,24 +1,22 @@
-"""Filtersets of the sessions app (scoped choices, as in :mod:`patients.api.filters`)."""
+"""Filtersets of the sessions app (ids matched within the caller's rows, as in :mod:`patients.api.filters`)."""
 
 from __future__ import annotations
 
-import django_filters
-
-from patients.api.filters import SaneIsoDateTimeFilter, scoped
-from patients.models import Patient
+from patients.api.filters import IdFilter, SaneIsoDateTimeFilter, StrictFilterSet
 from sessions.models import Session, Trial
 
 
-class SessionFilter(django_filters.FilterSet):
-    patient = django_filters.ModelChoiceFilter(queryset=scoped(Patient))
+class SessionFilter(StrictFilterSet):
+    patient = IdFilter()
+    week = IdFilter()
 
     class Meta:
         model = Session
         fields = ["patient", "week"]
 
 
-class TrialFilter(django_filters.FilterSet):
-    session = django_filters.ModelChoiceFilter(queryset=scoped(Session))
+class TrialFilter(StrictFilterSet):
+    session = IdFilter()
     modified_since = SaneIsoDateTimeFilter(field_name="modified", lookup_expr="gte")
 
     class Meta:

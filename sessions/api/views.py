@@ -4,6 +4,7 @@ from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework import mixins, status
 from rest_framework.decorators import action
 from rest_framework.exceptions import NotFound, ValidationError
+from rest_framework.parsers import MultiPartParser
 from rest_framework.renderers import BrowsableAPIRenderer, JSONRenderer
 from rest_framework.response import Response
 from rest_framework.views import APIView
@@ -86,6 +87,8 @@ class TrialViewSet(
     patient_path = "session.patient"
     http_method_names = ["get", "post", "delete", "head", "options"]
     admin_actions = {"destroy"}
+    # An upload is files: multipart only (a JSON body could not carry them).
+    parser_classes = [MultiPartParser]
 
     @extend_schema(
         request=TrialUploadSerializer,
