@@ -188,6 +188,7 @@ REST_FRAMEWORK = {
     "DEFAULT_SCHEMA_CLASS": "drf_spectacular.openapi.AutoSchema",
     "UNAUTHENTICATED_USER": None,
     "EXCEPTION_HANDLER": "patients.api.base.exception_handler",
+    "DEFAULT_CONTENT_NEGOTIATION_CLASS": "patients.api.negotiation.StrictContentNegotiation",
 }
 SPECTACULAR_SETTINGS = {
     "TITLE": "AclPress API",
@@ -243,13 +244,15 @@ if ACLPRESS_STALE_RUN_S < 3 * ACLPRESS_HEARTBEAT_S:
         f"(3 x ACLPRESS_HEARTBEAT_S = {3 * ACLPRESS_HEARTBEAT_S})"
     )
 # A queued trial whose message went out this long ago and is still unclaimed is sent again (a lost broker).
-ACLPRESS_REDISPATCH_S = env_int("ACLPRESS_REDISPATCH_S", 300, minimum=10)
+ACLPRESS_REDISPATCH_S = env_int("ACLPRESS_REDISPATCH_S", 300, minimum=1)
 # Runs of one trial, since a person last queued it, before the sweeper gives up on it.
 ACLPRESS_MAX_ATTEMPTS = env_int("ACLPRESS_MAX_ATTEMPTS", 3, minimum=1)
 ACLPRESS_SWEEP_EVERY_S = env_int("ACLPRESS_SWEEP_EVERY_S", 15, minimum=1)
 CELERY_BEAT_SCHEDULE = {
-    "sweep-stale-runs": {"task": "sessions.tasks.sweep_stale_runs", "schedule": float(ACLPRESS_SWEEP_EVERY_S)},
+    "sweep-stale-runs": {"task": "sessions.dispatch.sweep_stale_runs", "schedule": float(ACLPRESS_SWEEP_EVERY_S)},
 }
+# Autodiscovery finds each app's ``tasks`` module; the sweeper lives beside the outbox it drains.
+CELERY_IMPORTS = ["sessions.dispatch"]
 # Scratch folders of uploads and runs; a folder whose process died is removed at start-up and by the sweeper.
 ACLPRESS_SCRATCH_DIR = Path(env_str("ACLPRESS_SCRATCH_DIR", str(VAR_DIR / "scratch")))
 ACLPRESS_SCRATCH_DIR.mkdir(parents=True, exist_ok=True)

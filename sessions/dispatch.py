@@ -1,5 +1,6 @@
-"""Sending trials to the workers through an outbox: the trial row first, its message after the commit.
+"""Sending trials to the workers through an outbox, and the sweeper that recovers what got lost.
 
+The trial row first, its message after the commit.
 A trial is marked queued in the database, and only once that is committed is its message handed
 to the broker. If the broker is down, the upload still answers 201 with ``queued`` and the row
 waits with ``dispatched_at`` empty; the sweeper sends it when the broker is back. Duplicate
@@ -9,17 +10,25 @@ messages are harmless: a worker claims a trial atomically, and a second message 
 from __future__ import annotations
 
 import logging
+from datetime import timedelta
 
-from celery import current_app
+from celery import shared_task
+from celery.signals import worker_ready
+from django.conf import settings
 from django.db import transaction
+from django.db.models import Q
 from django.utils import timezone
 from kombu.exceptions import OperationalError
 
-from .models import Trial
+from .models import EstimationRun, Trial
+from .scratch import clean_scratch
+from .tasks import process_trial
 
 log = logging.getLogger(__name__)
 NEW_UPLOAD_PRIORITY = 0
 REPROCESS_PRIORITY = 9
+#: A message sent this recently may still be on its way from an on-commit hook: not re-sent yet.
+_DISPATCH_GRACE = timedelta(seconds=5)
 #: Give up on the broker quickly: the request must answer, and the sweeper retries.
 _RETRY_POLICY = {"max_retries": 2, "interval_start": 0, "interval_step": 0.2, "interval_max": 0.5}
 
@@ -35,11 +44,56 @@ def enqueue(trial: Trial, *, reprocess: bool = False, by_person: bool = True) ->
 
 def dispatch(trial_id: int, priority: int) -> bool:
     """Hand one queued trial's message to the broker; ``False`` (logged, retried by the sweeper) if it is down."""
-    task = current_app.tasks["sessions.tasks.process_trial"]
     try:
-        task.apply_async((trial_id,), priority=priority, retry=True, retry_policy=_RETRY_POLICY)
+        process_trial.apply_async((trial_id,), priority=priority, retry=True, retry_policy=_RETRY_POLICY)
     except (OperationalError, OSError) as exc:
         log.warning("trial %s stays queued: the broker did not take its message (%s)", trial_id, exc)
         return False
     Trial.objects.filter(pk=trial_id, status=Trial.QUEUED).update(dispatched_at=timezone.now())
     return True
+
+
+@shared_task
+def sweep_stale_runs() -> int:
+    """Recover what a dead worker or a lost broker left behind; returns how many trials it touched.
+
+    - A running trial whose heartbeat stopped ``ACLPRESS_STALE_RUN_S`` ago lost its worker: its
+      open run is closed as failed, and the trial goes back to the queue, or fails once it has
+      started ``ACLPRESS_MAX_ATTEMPTS`` runs since a person last queued it.
+    - A queued trial whose message never left (broker down) is sent; one whose message left
+      ``ACLPRESS_REDISPATCH_S`` ago and that no worker has claimed is sent again (a broker that
+      restarted without persistence lost it).
+    - Scratch folders of dead processes are removed.
+    """
+    swept = 0
+    for trial in Trial.objects.stale():
+        EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
+            status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
+        )
+        if trial.attempts >= settings.ACLPRESS_MAX_ATTEMPTS:
+            trial.fail(
+                f"estimation stopped {trial.attempts} times without finishing; please re-run it later",
+                worker=trial.claimed_by,
+            )
+        elif Trial.objects.filter(pk=trial.pk, status=Trial.RUNNING, claimed_by=trial.claimed_by).update(
+            status=Trial.UPLOADED
+        ):
+            enqueue(trial, reprocess=True, by_person=False)
+        swept += 1
+    now = timezone.now()
+    waiting = Trial.objects.filter(status=Trial.QUEUED).filter(
+        Q(dispatched_at=None, queued_at__lt=now - _DISPATCH_GRACE)
+        | Q(dispatched_at=None, queued_at=None)
+        | Q(dispatched_at__lt=now - timedelta(seconds=settings.ACLPRESS_REDISPATCH_S))
+    )
+    for trial_id, priority in waiting.values_list("pk", "priority"):
+        swept += dispatch(trial_id, priority)
+    clean_scratch()
+    return swept
+
+
+@worker_ready.connect
+def _recover_at_start_up(**_) -> None:
+    """A worker that starts (or restarts after a crash) cleans its scratch and runs a sweep at once."""
+    clean_scratch()
+    sweep_stale_runs.delay()

@@ -1,11 +1,12 @@
-"""Celery tasks: estimate one trial; sweep runs whose worker died and messages the broker lost.
+"""The worker's task: estimate one trial (the sweeper that recovers lost ones is in ``dispatch``).
 
 A task takes an id, loads rows, calls the estimation core, stores the result and a status
 row: nothing else. While it works, a heartbeat thread says so every ``ACLPRESS_HEARTBEAT_S``.
 Messages are acknowledged late and rejected on worker loss, so a killed worker's message comes
 back; it takes the trial over at once when the claimant was a process of this host that is gone,
 and otherwise once the run's heartbeat is ``ACLPRESS_STALE_RUN_S`` old. The sweeper catches what
-no broker redelivers. docs/deployment.md lists each failure and how it recovers.
+no broker redelivers (:func:`sessions.dispatch.sweep_stale_runs`). docs/deployment.md lists each
+failure and how it recovers.
 """
 
 from __future__ import annotations
@@ -16,28 +17,22 @@ import socket
 import threading
 import traceback
 from contextlib import contextmanager
-from datetime import timedelta
 from pathlib import Path
 
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
-from celery.signals import worker_ready
 from django.conf import settings
 from django.db import connection
-from django.db.models import Q
 from django.utils import timezone
 
 import estimation
 from estimation import InputError
 
 from .bundles import machine_calibration, materialize, store_overlays
-from .dispatch import dispatch, enqueue
 from .models import EstimationRun, Trial
-from .scratch import clean_scratch, scratch_dir
+from .scratch import scratch_dir
 
 log = logging.getLogger(__name__)
-#: A message sent this recently may still be on its way from an on-commit hook: not re-sent yet.
-_DISPATCH_GRACE = timedelta(seconds=5)
 
 
 def _worker_id() -> str:
@@ -92,8 +87,14 @@ def process_trial(trial_id: int, method: str = "default") -> str:
     if trial is None:
         return "skipped"
     worker = _worker_id()
-    _release_if_claimant_died(trial)
-    if not trial.claim(worker):
+    # Twice: a claim can lose to the UPDATE of a process killed while it waited on the row, which
+    # PostgreSQL still commits; the trial then reads "running" under a dead process of this host.
+    for _ in range(2):
+        _release_if_claimant_died(trial)
+        if trial.claim(worker):
+            break
+        trial.refresh_from_db()
+    else:
         return "skipped"
     trial = Trial.objects.select_related("machine").get(pk=trial_id)
     EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
@@ -172,49 +173,3 @@ def _fail(trial: Trial, run: EstimationRun, message: str, worker: str) -> str:
     if not trial.fail(message, worker=worker):
         return _superseded(run)
     return "failed"
-
-
-@shared_task
-def sweep_stale_runs() -> int:
-    """Recover what a dead worker or a lost broker left behind; returns how many trials it touched.
-
-    - A running trial whose heartbeat stopped ``ACLPRESS_STALE_RUN_S`` ago lost its worker: its
-      open run is closed as failed, and the trial goes back to the queue, or fails once it has
-      started ``ACLPRESS_MAX_ATTEMPTS`` runs since a person last queued it.
-    - A queued trial whose message never left (broker down) is sent; one whose message left
-      ``ACLPRESS_REDISPATCH_S`` ago and that no worker has claimed is sent again (a broker that
-      restarted without persistence lost it).
-    - Scratch folders of dead processes are removed.
-    """
-    swept = 0
-    for trial in Trial.objects.stale():
-        EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
-            status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
-        )
-        if trial.attempts >= settings.ACLPRESS_MAX_ATTEMPTS:
-            trial.fail(
-                f"estimation stopped {trial.attempts} times without finishing; please re-run it later",
-                worker=trial.claimed_by,
-            )
-        elif Trial.objects.filter(pk=trial.pk, status=Trial.RUNNING, claimed_by=trial.claimed_by).update(
-            status=Trial.UPLOADED
-        ):
-            enqueue(trial, reprocess=True, by_person=False)
-        swept += 1
-    now = timezone.now()
-    waiting = Trial.objects.filter(status=Trial.QUEUED).filter(
-        Q(dispatched_at=None, queued_at__lt=now - _DISPATCH_GRACE)
-        | Q(dispatched_at=None, queued_at=None)
-        | Q(dispatched_at__lt=now - timedelta(seconds=settings.ACLPRESS_REDISPATCH_S))
-    )
-    for trial_id, priority in waiting.values_list("pk", "priority"):
-        swept += dispatch(trial_id, priority)
-    clean_scratch()
-    return swept
-
-
-@worker_ready.connect
-def _recover_at_start_up(**_) -> None:
-    """A worker that starts (or restarts after a crash) cleans its scratch and runs a sweep at once."""
-    clean_scratch()
-    sweep_stale_runs.delay()

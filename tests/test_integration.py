@@ -19,11 +19,10 @@ import pytest
 import redis
 from django.conf import settings
 from django.db import connection
-from django.test import override_settings
 
 from sessions.bundles import import_path
 from sessions.models import Trial
-from sessions.tasks import process_trial, sweep_stale_runs
+from sessions.tasks import process_trial
 from tests.conftest import zip_folder
 
 pytestmark = [pytest.mark.integration, pytest.mark.django_db(transaction=True)]
@@ -127,13 +126,9 @@ def test_a_worker_killed_during_a_task_leaves_the_trial_requeued(worker, clinic_
         time.sleep(1)
         lock.rollback()
     # The dead process's claim still commits once the lock goes (PostgreSQL only notices the
-    # closed socket afterwards), so the trial reads "running" with nobody on it, and the
-    # redelivered message (acks_late + reject_on_worker_lost) finds it claimed. The sweeper
-    # is what turns that into a re-queue.
-    stuck = _wait_for(trial.pk, Trial.RUNNING, seconds=10)
-    time.sleep(2)
-    with override_settings(ACLPRESS_STALE_RUN_S=1):
-        assert sweep_stale_runs() == 1
-    done = _wait_for(trial.pk, Trial.DONE)
-    assert stuck.current_run is None and done.runs.filter(status="done").count() == 1
+    # closed socket afterwards), so the trial reads "running" with nobody on it. The redelivered
+    # message (acks_late + reject_on_worker_lost) sees that the claimant was a process of this
+    # host that no longer exists, and takes the trial over at once: no sweeper needed.
+    done = _wait_for(trial.pk, Trial.DONE, seconds=60)
+    assert done.runs.filter(status="done").count() == 1
     assert worker.poll() is None, "the worker itself stays up"

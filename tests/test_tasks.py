@@ -23,10 +23,10 @@ from kombu.exceptions import OperationalError
 from estimation import InputError
 from patients.models import Clinic, Patient
 from sessions.bundles import import_path
-from sessions.dispatch import dispatch, enqueue
+from sessions.dispatch import dispatch, enqueue, sweep_stale_runs
 from sessions.models import EstimationRun, Session, Trial
 from sessions.scratch import clean_scratch, scratch_dir
-from sessions.tasks import process_trial, sweep_stale_runs
+from sessions.tasks import process_trial
 
 
 @pytest.fixture()

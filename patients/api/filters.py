@@ -8,6 +8,7 @@ table: 200 for another clinic's id, 400 for a missing one.)
 
 from __future__ import annotations
 
+import re
 from datetime import timedelta
 
 import django_filters
@@ -22,11 +23,20 @@ from patients.models import AuditEvent, Machine, Patient
 _MAX_OFFSET = timedelta(hours=14)
 
 
+class _WholeNumberField(forms.IntegerField):
+    """Digits only: Django's own field also takes ``1.0`` and ``+1``, which the schema's integer does not."""
+
+    def to_python(self, value):
+        if value not in self.empty_values and not re.fullmatch(r"-?[0-9]{1,18}", str(value).strip()):
+            raise forms.ValidationError("must be a whole number")
+        return super().to_python(value)
+
+
 @extend_schema_field(OpenApiTypes.INT)
 class IdFilter(django_filters.NumberFilter):
     """A related object's id; matched within the caller's rows, so any id that is not theirs matches nothing."""
 
-    field_class = forms.IntegerField
+    field_class = _WholeNumberField
 
 
 class StrictFilterSet(django_filters.FilterSet):
