@@ -42,10 +42,11 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _trial_json(**names: object) -> bytes:
-    doc = {"leg": "left", "patient_mass_kg": 70.0, "load_fraction_bw": 0.5, "calibration": "calibration.conf"}
-    doc.update(names)
-    return json.dumps(doc).encode()
+def _trial_json(bundle: Path, **changes: object) -> bytes:
+    """The synthetic bundle's trial.json with ``changes`` (a value of None drops the field)."""
+    doc = json.loads((bundle / "trial.json").read_text())
+    doc.update(changes)
+    return json.dumps({k: v for k, v in doc.items() if v is not None}).encode()
 
 
 def _write_member(archive: zipfile.ZipFile, name: str, size: int, *, block: bytes) -> None:
@@ -64,14 +65,16 @@ def build_inputs(folder: Path, bundle: Path) -> dict[str, Path]:
     made = {}
     bomb = folder / "bomb.zip"
     with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-        zf.writestr("trial.json", _trial_json(keypoints="keypoints.csv"))
-        zf.write(bundle / "calibration.conf", "calibration.conf")
+        for path in sorted(bundle.iterdir()):
+            if path.name != "keypoints.csv":
+                zf.write(path, path.name)
         _write_member(zf, "keypoints.csv", 4 * GIB, block=zeros)
     made["zip bomb (4 GiB keypoints.csv)"] = bomb
     video = folder / "video.zip"
     with zipfile.ZipFile(video, "w", zipfile.ZIP_STORED) as zf:
-        zf.writestr("trial.json", _trial_json(stereo_video="stereo.mp4"))
-        zf.write(bundle / "calibration.conf", "calibration.conf")
+        zf.writestr("trial.json", _trial_json(bundle, keypoints=None, stereo_video="stereo.mp4"))
+        for name in ("calibration.conf", "encoder.csv", "force_plate.csv"):
+            zf.write(bundle / name, name)
         _write_member(zf, "stereo.mp4", 2 * 10**9, block=noise)
     made["2 GB video"] = video
     extra = folder / "extra.zip"
