@@ -255,7 +255,10 @@ CELERY_BEAT_SCHEDULE = {
 CELERY_IMPORTS = ["sessions.dispatch"]
 # Scratch folders of uploads and runs; a folder whose process died is removed at start-up and by the sweeper.
 ACLPRESS_SCRATCH_DIR = Path(env_str("ACLPRESS_SCRATCH_DIR", str(VAR_DIR / "scratch")))
-ACLPRESS_SCRATCH_DIR.mkdir(parents=True, exist_ok=True)
+# Django spools large uploads here; a web process killed mid-request leaves its file, which the
+# sweeper and start-up remove once it is older than any request can last.
+FILE_UPLOAD_TEMP_DIR = str(ACLPRESS_SCRATCH_DIR / "uploads")
+Path(FILE_UPLOAD_TEMP_DIR).mkdir(parents=True, exist_ok=True)
 
 LOGGING = {
     "version": 1,

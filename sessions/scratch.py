@@ -12,11 +12,14 @@ import os
 import re
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from django.conf import settings
 
 _OWNER = re.compile(r"^aclpress-[a-z]+-(\d+)-")
+#: Requests time out long before this (gunicorn: 120 s), so a spool this old has no request left.
+UPLOAD_SPOOL_MAX_AGE_S = 3600
 
 
 def scratch_dir(purpose: str) -> tempfile.TemporaryDirectory:
@@ -37,12 +40,18 @@ def _alive(pid: int) -> bool:
 
 
 def clean_scratch() -> int:
-    """Remove scratch folders whose process has died; returns how many were removed."""
+    """Remove scratch folders whose process has died, and orphaned upload spools; returns how many."""
     root = Path(settings.ACLPRESS_SCRATCH_DIR)
     removed = 0
     for entry in root.glob("aclpress-*") if root.is_dir() else ():
         owner = _OWNER.match(entry.name)
         if owner and not _alive(int(owner.group(1))):
             shutil.rmtree(entry, ignore_errors=True)
+            removed += 1
+    # Django's spooled uploads carry no process id; none is older than an hour while its request lives.
+    spool, cutoff = Path(settings.FILE_UPLOAD_TEMP_DIR), time.time() - UPLOAD_SPOOL_MAX_AGE_S
+    for entry in spool.glob("*.upload*") if spool.is_dir() else ():
+        if entry.stat().st_mtime < cutoff:
+            entry.unlink(missing_ok=True)
             removed += 1
     return removed

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -212,13 +213,20 @@ def test_an_upload_while_the_broker_is_down_stays_queued_for_the_sweeper(clinic_
 
 def test_scratch_folders_of_dead_processes_are_removed(settings, tmp_path) -> None:
     settings.ACLPRESS_SCRATCH_DIR = tmp_path
+    settings.FILE_UPLOAD_TEMP_DIR = str(tmp_path / "uploads")
+    (tmp_path / "uploads").mkdir()
     dead = subprocess.Popen(["true"])
     dead.wait()
     (tmp_path / f"aclpress-trial-{dead.pid}-abc").mkdir()
+    orphan, live = tmp_path / "uploads" / "tmp1.upload.zip", tmp_path / "uploads" / "tmp2.upload.zip"
+    orphan.write_bytes(b"x")
+    live.write_bytes(b"x")
+    two_hours_ago = time.time() - 7200
+    os.utime(orphan, (two_hours_ago, two_hours_ago))
     with scratch_dir("upload") as mine:
-        assert clean_scratch() == 1
-        assert Path(mine).is_dir()
-    assert list(tmp_path.iterdir()) == []
+        assert clean_scratch() == 2
+        assert Path(mine).is_dir() and live.exists() and not orphan.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["uploads"]
 
 
 def test_import_cohort_creates_patients_sessions_and_trials(
