@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,7 @@ def run_trial(
     calibration: Path | None = None,
     pose_regions: dict[str, Region] | None = None,
     overlay_dir: Path | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> dict[str, Any]:
     """Estimate one trial bundle and score it where it has sensors: the worker's entry point.
 
@@ -73,6 +75,8 @@ def run_trial(
         when trial.json gives none.
     overlay_dir : path, optional
         Where pose estimation writes a few frames with the skeleton drawn (video bundles).
+    progress : callable, optional
+        Called with the fraction of video frames through pose estimation (video bundles).
 
     Returns
     -------
@@ -86,6 +90,11 @@ def run_trial(
     """
     get_method(method)  # an unknown method fails before any file is read
     data = load_bundle(
-        bundle, machine=machine, calibration=calibration, pose_regions=pose_regions, overlay_dir=overlay_dir
+        bundle,
+        machine=machine,
+        calibration=calibration,
+        pose_regions=pose_regions,
+        overlay_dir=overlay_dir,
+        progress=progress,
     )
     return build_result(data, estimate_kinematics(data, method=method))

@@ -213,7 +213,8 @@ def build_result(
             "frames": kin.frames,
             "frames_used": kin.frames_used,
             "reprojection_rmse_px": kin.reprojection_rmse_px,
-        },
+        }
+        | ({"warnings": list(data.keypoints.notes)} if data.keypoints.notes else {}),
         "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
         "geometry": kin.geometry,

@@ -129,9 +129,10 @@ class Trial(models.Model):
             == 1
         )
 
-    def beat(self, worker: str) -> None:
-        """The worker's heartbeat: this run is alive (the sweeper reads ``heartbeat_at``)."""
-        Trial.objects.filter(pk=self.pk, status=Trial.RUNNING, claimed_by=worker).update(heartbeat_at=timezone.now())
+    def beat(self, worker: str, *, progress: float | None = None) -> None:
+        """The worker's heartbeat: this run is alive (the sweeper reads ``heartbeat_at``), and how far it is."""
+        fields = {"heartbeat_at": timezone.now()} | ({"progress": float(progress)} if progress is not None else {})
+        Trial.objects.filter(pk=self.pk, status=Trial.RUNNING, claimed_by=worker).update(**fields)
 
     def report_progress(self, fraction: float) -> None:
         now = timezone.now()

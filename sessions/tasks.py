@@ -15,6 +15,7 @@ import logging
 import os
 import socket
 import threading
+import time
 import traceback
 from contextlib import contextmanager
 from pathlib import Path
@@ -52,25 +53,41 @@ def _release_if_claimant_died(trial: Trial) -> None:
         pass
 
 
+#: How often the heartbeat thread writes the progress pose estimation reported (the bar's refresh).
+_PROGRESS_EVERY_S = 2.0
+
+
 @contextmanager
 def _heartbeat(trial: Trial, worker: str):
-    """Beat for the trial from a thread while the body runs; the thread's connection is closed after."""
-    stop = threading.Event()
+    """Beat for the trial from a thread while the body runs; yields ``report(fraction)`` for progress.
+
+    Progress comes from pose estimation's own threads; only this thread writes it (with the
+    heartbeat), so the run holds one extra database connection, closed at the end.
+    """
+    stop, latest = threading.Event(), [None]
+    tick = min(_PROGRESS_EVERY_S, settings.ACLPRESS_HEARTBEAT_S)
 
     def beat() -> None:
+        last_beat = time.monotonic()
         try:
-            while not stop.wait(settings.ACLPRESS_HEARTBEAT_S):
-                try:
-                    trial.beat(worker)
-                except Exception:  # a database hiccup must not end the run: the next beat retries
-                    log.warning("trial %s: heartbeat failed", trial.pk, exc_info=True)
+            while not stop.wait(tick):
+                due = time.monotonic() - last_beat >= settings.ACLPRESS_HEARTBEAT_S
+                if due or latest[0] is not None:
+                    try:
+                        trial.beat(worker, progress=latest[0])
+                        last_beat, latest[0] = time.monotonic(), None
+                    except Exception:  # a database hiccup must not end the run: the next beat retries
+                        log.warning("trial %s: heartbeat failed", trial.pk, exc_info=True)
         finally:
             connection.close()
+
+    def report(fraction: float) -> None:
+        latest[0] = fraction
 
     thread = threading.Thread(target=beat, name=f"heartbeat-trial-{trial.pk}", daemon=True)
     thread.start()
     try:
-        yield
+        yield report
     finally:
         stop.set()
         thread.join()
@@ -107,11 +124,11 @@ def process_trial(trial_id: int, method: str = "default") -> str:
         host=socket.gethostname(),
         attempt=trial.attempts,
     )
-    with _heartbeat(trial, worker):
-        return _estimate(trial, run, method, worker)
+    with _heartbeat(trial, worker) as report:
+        return _estimate(trial, run, method, worker, report)
 
 
-def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str) -> str:
+def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report) -> str:
     try:
         with scratch_dir("trial") as tmp:
             bundle = materialize(trial, Path(tmp))
@@ -127,6 +144,8 @@ def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str) -> str
                     calibration=calibration,
                     pose_regions=regions,
                     overlay_dir=overlays,
+                    # Pose estimation is most of a video trial's time: it moves the bar from 0.2 to 0.9.
+                    progress=lambda fraction: report(0.2 + 0.7 * fraction),
                 )
                 run.parameters = {"machine": result["machine"], "pose_regions": regions}
             store_overlays(trial, sorted(overlays.glob("*.png")))

@@ -75,6 +75,7 @@ def load_bundle(
     calibration: Path | None = None,
     pose_regions: dict[str, Region] | None = None,
     overlay_dir: Path | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> TrialData:
     """Read and validate a trial bundle (folder or zip).
 
@@ -90,6 +91,8 @@ def load_bundle(
         The machine's regions of interest per camera, when trial.json gives none (video only).
     overlay_dir : Path, optional
         Where pose estimation writes a few frames with the skeleton drawn (video only).
+    progress : callable, optional
+        Called with the fraction of video frames through pose estimation (video only).
 
     Raises
     ------
@@ -100,7 +103,7 @@ def load_bundle(
         trial = b.trial
         if _decodes_video(trial):
             regions = trial.pose_regions or pose_regions
-            keypoints = _keypoints_from_video(b, pose_regions=regions, overlay_dir=overlay_dir)
+            keypoints = _keypoints_from_video(b, pose_regions=regions, overlay_dir=overlay_dir, progress=progress)
         else:
             keypoints = _read_keypoints(b)  # names the missing keypoints when there is no video either
         encoder, force = _read_sensors(b)
@@ -163,7 +166,11 @@ def _frame_times(b: _Opened) -> np.ndarray | None:
 
 
 def _keypoints_from_video(
-    b: _Opened, *, pose_regions: dict[str, Region] | None = None, overlay_dir: Path | None = None
+    b: _Opened,
+    *,
+    pose_regions: dict[str, Region] | None = None,
+    overlay_dir: Path | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> Keypoints:
     """Pose estimation on the bundle's videos (a folder: ``_opened`` unpacks a zip first)."""
     from ..pose.video import video_keypoints  # noqa: PLC0415 - onnxruntime only when there is video
@@ -179,7 +186,13 @@ def _keypoints_from_video(
     for video in trial.videos.values():
         source.require(video)
     return video_keypoints(
-        videos, cameras, frame_times=_frame_times(b), names=trial.videos, regions=pose_regions, overlay_dir=overlay_dir
+        videos,
+        cameras,
+        frame_times=_frame_times(b),
+        names=trial.videos,
+        regions=pose_regions,
+        overlay_dir=overlay_dir,
+        progress=progress,
     )
 
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 import configparser
 import math
 import tomllib
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -71,7 +73,7 @@ def parse_calibration(data: bytes, *, name: str, image_size: tuple[int, int] | N
     Parameters
     ----------
     data : bytes
-        A ZED ``.conf`` or a camera ``.toml`` file's content.
+        A ZED ``.conf``, a camera ``.toml`` or a Qualisys ``.qca.txt`` file's content.
     name : str
         The file's name (its extension selects the format; it is named in errors).
     image_size : (width, height), optional
@@ -87,7 +89,70 @@ def parse_calibration(data: bytes, *, name: str, image_size: tuple[int, int] | N
         return read_zed_conf(text, image_size=image_size, file=name)
     if suffix == ".toml":
         return read_camera_toml(text, image_size=image_size, file=name)
-    raise InputError("unknown calibration format: use a ZED .conf or a camera .toml file", file=name)
+    if name.lower().endswith(".qca.txt"):
+        return read_qca(text, file=name)
+    raise InputError(
+        "unknown calibration format: use a ZED .conf, a camera .toml or a Qualisys .qca.txt file", file=name
+    )
+
+
+def _qca_number(attributes: dict[str, str], key: str, file: str, camera: str) -> float:
+    try:
+        value = float(attributes[key])
+    except KeyError:
+        raise InputError("is missing", file=file, field=f"camera {camera}: {key}") from None
+    except ValueError:
+        raise InputError(f"is not a number ({attributes[key]!r})", file=file, field=f"camera {camera}: {key}") from None
+    if not math.isfinite(value):
+        raise InputError("is not finite", file=file, field=f"camera {camera}: {key}")
+    return value
+
+
+def read_qca(text: str, *, file: str = "calibration.qca.txt") -> list[Camera]:
+    """Cameras of a Qualisys Track Manager calibration export (``.qca.txt``, XML), as Pose2Sim ships it.
+
+    Each ``<camera serial=...>`` gives ``fov_video`` (the sensor window in pixels), ``intrinsic``
+    (focal lengths and principal point in 1/64 pixel, two radial and two tangential terms) and
+    ``transform`` (the camera's position in mm and its orientation, ``r11``..``r33``). Qualisys' camera
+    axes differ from OpenCV's by a half turn about x; this is the one of the four candidate
+    conventions that puts the subject in front of every camera of Pose2Sim's demo.
+
+    Raises
+    ------
+    InputError
+        Malformed XML, no camera, or a missing or non-numeric attribute, naming the camera.
+    """
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise InputError(f"is not a Qualisys calibration (XML: {exc})", file=file) from exc
+    cameras = []
+    for node in root.iter("camera"):
+        serial = node.attrib.get("serial", str(len(cameras) + 1))
+        parts = {k: node.find(k) for k in ("fov_video", "transform", "intrinsic")}
+        missing = [k for k, v in parts.items() if v is None]
+        if missing:
+            raise InputError(f"lacks <{', '.join(missing)}>", file=file, field=f"camera {serial}")
+        fov, pose, lens = (parts[k].attrib for k in ("fov_video", "transform", "intrinsic"))
+        value = partial(_qca_number, file=file, camera=serial)
+        left, top = value(fov, "left"), value(fov, "top")
+        size = (int(value(fov, "right") - left + 1), int(value(fov, "bottom") - top + 1))
+        matrix = np.array(
+            [
+                [value(lens, "focalLengthU") / 64, 0, value(lens, "centerPointU") / 64 - left],
+                [0, value(lens, "focalLengthV") / 64, value(lens, "centerPointV") / 64 - top],
+                [0, 0, 1],
+            ]
+        )
+        terms = ("radialDistortion1", "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2")
+        distortion = np.array([value(lens, k) for k in terms] + [0.0])
+        orientation = np.array([[value(pose, f"r{a}{b}") for b in "123"] for a in "123"])
+        rotation = np.diag([1.0, -1.0, -1.0]) @ orientation
+        centre = np.array([value(pose, k) for k in "xyz"]) / 1000.0
+        cameras.append(Camera(serial, matrix, distortion, rotation, -rotation @ centre, size))
+    if not cameras:
+        raise InputError("holds no <camera>", file=file)
+    return cameras
 
 
 def _number(section: configparser.SectionProxy, key: str, file: str, default: float | None = None) -> float:

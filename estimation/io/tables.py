@@ -39,10 +39,14 @@ class Keypoints:
         Frame times in seconds (camera clock), increasing.
     views : dict of str to ndarray, shape (n_frames, len(JOINTS), 3)
         Per view: raw-image ``x, y`` in pixels and confidence; ``nan`` where missing.
+    notes : tuple of str
+        Warnings about how they were obtained (a calibration a few pixels off the video's size),
+        shown in the result's ``quality`` block.
     """
 
     times: np.ndarray
     views: dict[str, np.ndarray]
+    notes: tuple[str, ...] = ()
 
 
 def text_of(data: bytes, file: str) -> str:

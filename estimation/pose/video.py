@@ -82,21 +82,35 @@ def _release(streams: list[_Stream]) -> None:
         stream.capture.release()
 
 
-def _check_streams(streams: list[_Stream], cameras: list[Camera]) -> int:
-    """Every stream has the same frame count and its cameras' calibrated size; returns the count."""
+#: A video may differ from its calibration's image size by this much per dimension: H.264 encoders
+#: pad or crop to macroblock multiples at the right or bottom edge (Qualisys' 1088 rows are 1080 in
+#: Pose2Sim's demo), which leaves every pixel the video holds where the calibration has it.
+SIZE_TOLERANCE_PX = 16
+
+
+def _check_streams(streams: list[_Stream], cameras: list[Camera]) -> tuple[int, list[str]]:
+    """Every stream has the same frame count and (within the tolerance) its cameras' calibrated size.
+
+    Returns the frame count and a warning for each view whose size is off within the tolerance.
+    """
     counts = {s.label: s.count for s in streams}
     if len(set(counts.values())) > 1:
         detail = ", ".join(f"{label} {n}" for label, n in counts.items())
         raise InputError(f"the views have different numbers of frames ({detail})", field="views")
     sizes = {c.name: tuple(c.size) for c in cameras}
+    notes = []
     for stream in streams:
         expected, got = sizes[stream.cameras[0]], stream.view_size
-        if got != expected:
-            raise InputError(
-                f"frames are {got[0]}x{got[1]} per view but the calibration is for {expected[0]}x{expected[1]}",
-                file=stream.label,
-            )
-    return streams[0].count
+        if got == expected:
+            continue
+        sentence = f"frames are {got[0]}x{got[1]} per view but the calibration is for {expected[0]}x{expected[1]}"
+        if max(abs(got[0] - expected[0]), abs(got[1] - expected[1])) > SIZE_TOLERANCE_PX:
+            raise InputError(sentence, file=stream.label)
+        notes.append(
+            f"{stream.label}: {sentence}; used as is (within {SIZE_TOLERANCE_PX} px: codec padding or "
+            "cropping at the right or bottom edge)"
+        )
+    return streams[0].count, notes
 
 
 def _checked_views(
@@ -145,13 +159,13 @@ def video_keypoints(
     videos : dict of camera name to path, or one path
         One video per calibrated camera, or a single side-by-side stereo file (two cameras).
     cameras : list of Camera
-        The calibration; each view's frame size must be its camera's.
+        The calibration; each view's frame size must be its camera's, within ``SIZE_TOLERANCE_PX``.
     frame_times : ndarray, optional
         Time of each frame (``frames.csv``); default frame index / container fps.
     regions : dict, optional
         Per camera, the machine's region of interest ``(x0, y0, x1, y1)`` for the detector.
     progress : callable, optional
-        Called with the fraction of frames done.
+        Called with the fraction of frames done, about 50 times and once at the end.
     names : dict, optional
         Bundle file name per camera (or ``"stereo"``) for error messages.
     overlay_dir : Path, optional
@@ -162,10 +176,10 @@ def video_keypoints(
     names = names or {}
     streams = _open_streams(videos, cameras, names)
     try:
-        total = _check_streams(streams, cameras)
+        total, notes = _check_streams(streams, cameras)
         trackers = {c.name: make_estimator(models, region=(regions or {}).get(c.name)) for c in cameras}
         keep = set(np.linspace(0, max(total - 1, 0), overlay_count).round().astype(int)) if overlay_dir else set()
-        done = [0]
+        done, every = [0], max(1, total * len(streams) // 50)  # about 50 reports, however long the video
 
         def track(stream: _Stream) -> dict[str, list[np.ndarray]]:
             """One decoded stream through its tracker(s); decode and inference release the GIL."""
@@ -176,7 +190,7 @@ def video_keypoints(
                     if index in keep:
                         write_overlay(part, found[name][-1], Path(overlay_dir) / f"overlay_{name}_{index:05d}.png")
                 done[0] += 1
-                if progress is not None and total > 0 and done[0] % 25 == 0:
+                if progress is not None and total > 0 and done[0] % every == 0:
                     progress(min(done[0] / (total * len(streams)), 1.0))
             return found
 
@@ -186,7 +200,9 @@ def video_keypoints(
     finally:
         _release(streams)
     decoded, views = _checked_views(arrays, total, names)
-    return Keypoints(times=_frame_times(frame_times, decoded, streams[0].fps), views=views)
+    if progress is not None:
+        progress(1.0)
+    return Keypoints(times=_frame_times(frame_times, decoded, streams[0].fps), views=views, notes=tuple(notes))
 
 
 _BONES = [("shoulder_left", "shoulder_right"), ("hip_left", "hip_right")] + [

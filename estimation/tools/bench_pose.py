@@ -13,7 +13,6 @@ import resource
 import subprocess
 import tempfile
 import time
-import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 
 from ..geometry import project_points, triangulate_dlt, undistort_points
 from ..io import JOINT_INDEX, Camera
+from ..io.calibration import read_qca
 from ..pose import BlazePose, ModelStore, video_keypoints
 
 SIZE = (1280, 720)
@@ -47,35 +47,6 @@ def _stereo_pair(source: Path, folder: Path, frames: int) -> dict[str, Path]:
     for writer in writers.values():
         writer.release()
     return paths
-
-
-def read_qca(path: Path) -> list[Camera]:
-    """Qualisys .qca.txt cameras (Pose2Sim's demo calibration): intrinsics in 1/64 px, pose as camera
-    orientation and centre in mm; the camera axes differ from OpenCV's by a half turn about x. This is the
-    only one of the four candidate conventions that puts the subject in front of every camera."""
-    cameras = []
-    for node in ET.parse(path).getroot().iter("camera"):
-        fov, pose, lens = (node.find(k).attrib for k in ("fov_video", "transform", "intrinsic"))
-        left, top = float(fov["left"]), float(fov["top"])
-        size = (int(float(fov["right"]) - left + 1), int(float(fov["bottom"]) - top + 1))
-        matrix = np.array(
-            [
-                [float(lens["focalLengthU"]) / 64, 0, float(lens["centerPointU"]) / 64 - left],
-                [0, float(lens["focalLengthV"]) / 64, float(lens["centerPointV"]) / 64 - top],
-                [0, 0, 1],
-            ]
-        )
-        distortion = np.array(
-            [
-                float(lens[k])
-                for k in ("radialDistortion1", "radialDistortion2", "tangentalDistortion1", "tangentalDistortion2")
-            ]
-            + [0.0]
-        )
-        rotation = np.diag([1.0, -1.0, -1.0]) @ np.array([[float(pose[f"r{a}{b}"]) for b in "123"] for a in "123"])
-        centre = np.array([float(pose[k]) for k in "xyz"]) / 1000.0
-        cameras.append(Camera(node.attrib["serial"], matrix, distortion, rotation, -rotation @ centre, size))
-    return cameras
 
 
 def held_out_errors(cameras: list[Camera], hips: np.ndarray) -> list[float]:
@@ -135,7 +106,7 @@ def _compare_held_out(wheel: Path, folder: Path, mediapipe_python: Path | None) 
         for k in range(1, 5):
             (folder / f"cam0{k}.mp4").write_bytes(archive.read(f"Pose2Sim/Demo_SinglePerson/videos/cam0{k}.mp4"))
         (folder / "Calib.qca.txt").write_bytes(archive.read("Pose2Sim/Demo_SinglePerson/calibration/Calib.qca.txt"))
-    cameras = read_qca(folder / "Calib.qca.txt")
+    cameras = read_qca((folder / "Calib.qca.txt").read_text(), file="Calib.qca.txt")
     videos = [folder / f"{c.name}.mp4" for c in cameras]
     models = ModelStore()
     ours = []
