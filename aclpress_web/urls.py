@@ -5,7 +5,7 @@ from rest_framework.routers import DefaultRouter
 
 from patients import views as patient_views
 from patients.api.auth import TokenView
-from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, PatientViewSet
+from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, MembershipViewSet, PatientViewSet
 from sessions import pages as session_pages
 from sessions import views as session_views
 from sessions.api.views import CohortSummaryView, PatientProgressViewSet, SessionViewSet, TrialViewSet
@@ -17,6 +17,7 @@ router.register("patients", PatientViewSet)
 router.register("sessions", SessionViewSet)
 router.register("trials", TrialViewSet)
 router.register("audit", AuditEventViewSet, basename="audit")
+router.register("members", MembershipViewSet, basename="member")
 
 urlpatterns = [
     path("", session_pages.patient_list, name="page-patients"),

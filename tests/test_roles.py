@@ -7,7 +7,7 @@ from unittest import mock
 import pytest
 from django.core.files.base import ContentFile
 
-from patients.models import AuditEvent, Patient
+from patients.models import AuditEvent, Membership, Patient
 from sessions.models import Session, Trial, TrialFile
 
 
@@ -88,3 +88,32 @@ def test_deleting_a_trial_removes_its_stored_files(clinic_world, django_capture_
     with django_capture_on_commit_callbacks(execute=True):
         assert clinic_world["client"](clinic_world["owner"]).delete(f"/api/v1/trials/{trial.pk}/").status_code == 204
     assert not storage.exists(name)
+
+
+def test_a_clinic_admin_manages_the_clinics_members(clinic_world) -> None:
+    owner = clinic_world["client"](clinic_world["owner"])
+    clinic = clinic_world["clinic_a"].pk
+    weak = owner.post("/api/v1/members/", {"clinic": clinic, "username": "newbie", "password": "12345678"})
+    assert weak.status_code == 400 and "password" in weak.json()
+    added = owner.post(
+        "/api/v1/members/",
+        {"clinic": clinic, "username": "newbie", "password": "a-long-new-pass-9", "role": "therapist"},
+    )
+    assert added.status_code == 201, added.content
+    member = added.json()["id"]
+    assert "password" not in added.json()
+    assert owner.patch(f"/api/v1/members/{member}/", {"role": "admin"}).json()["role"] == "admin"
+    assert owner.delete(f"/api/v1/members/{member}/").status_code == 204
+    mine = Membership.objects.get(user=clinic_world["owner"]).pk
+    assert owner.delete(f"/api/v1/members/{mine}/").status_code == 403  # a clinic keeps its admin
+    assert owner.post("/api/v1/members/", {"clinic": clinic_world["clinic_b"].pk, "username": "x"}).status_code == 400
+
+
+def test_therapists_and_outsiders_cannot_manage_members(clinic_world) -> None:
+    colleague = clinic_world["client"](clinic_world["colleague"])
+    body = {"clinic": clinic_world["clinic_a"].pk, "username": "sneaky", "password": "a-long-new-pass-9"}
+    assert colleague.post("/api/v1/members/", body).status_code == 403
+    assert colleague.get("/api/v1/members/").json()["count"] == 0
+    theirs = Membership.objects.get(user=clinic_world["colleague"]).pk
+    outsider = clinic_world["client"](clinic_world["outsider"])
+    assert outsider.get(f"/api/v1/members/{theirs}/").status_code == 404

@@ -60,10 +60,44 @@ def held_out_errors(cameras: list[Camera], hips: np.ndarray) -> list[float]:
     return medians
 
 
+_MEDIAPIPE_SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "mediapipe_keypoints.py"
+
+
 def _mediapipe(python: Path, videos: list[Path], out: Path) -> dict[str, np.ndarray]:
-    script = Path(__file__).resolve().parent.parent / "scripts" / "mediapipe_keypoints.py"
-    subprocess.run([str(python), str(script), str(out), *map(str, videos)], check=True, capture_output=True)
+    subprocess.run([str(python), str(_MEDIAPIPE_SCRIPT), str(out), *map(str, videos)], check=True, capture_output=True)
     return dict(np.load(out))
+
+
+def _cpu_seconds(who: int) -> float:
+    usage = resource.getrusage(who)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _mediapipe_parallel(python: Path, videos: list[Path], folder: Path) -> tuple[float, float]:
+    """MediaPipe with our parallelism: one process per view, all at once; (seconds, CPU s), decode included.
+
+    The seconds are the slowest process's own count from its first frame read to its last (its
+    interpreter start and model load left out, in MediaPipe's favour); the CPU seconds are the
+    processes' whole.
+    """
+    cpu = _cpu_seconds(resource.RUSAGE_CHILDREN)
+    runs = [
+        subprocess.Popen(
+            [str(python), str(_MEDIAPIPE_SCRIPT), str(folder / f"mp-{k}.npz"), str(video)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for k, video in enumerate(videos)
+    ]
+    if any(run.wait() for run in runs):
+        raise RuntimeError("a MediaPipe process failed")
+    seconds = max(float(np.load(folder / f"mp-{k}.npz")[f"{video}:seconds"]) for k, video in enumerate(videos))
+    return seconds, _cpu_seconds(resource.RUSAGE_CHILDREN) - cpu
+
+
+def _throughput(label: str, views: int, wall: float, cpu: float) -> str:
+    cores = cpu / wall
+    return f"{label}: {views / wall:.1f} views/s, {cores:.2f} cores busy, {views / cpu:.1f} views/s per core"
 
 
 def main(
@@ -79,9 +113,9 @@ def main(
         with zipfile.ZipFile(wheel) as archive:
             (folder / "demo.mp4").write_bytes(archive.read("Sports2D/Demo/demo.mp4"))
         paths = _stereo_pair(folder / "demo.mp4", folder, frames)
-        start = time.perf_counter()
+        cpu, start = _cpu_seconds(resource.RUSAGE_SELF), time.perf_counter()
         keypoints = video_keypoints(paths, cameras, names={"left": "left.avi", "right": "right.avi"})
-        seconds = time.perf_counter() - start
+        seconds, cpu = time.perf_counter() - start, _cpu_seconds(resource.RUSAGE_SELF) - cpu
         views = 2 * keypoints.times.size
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         found = float(np.mean([np.isfinite(a[:, 0, 0]).mean() for a in keypoints.views.values()]))
@@ -90,12 +124,18 @@ def main(
             f"{views / seconds:.1f} views/s (target 60), peak memory {peak_mb:.0f} MB (target 1536); "
             f"hip found in {100 * found:.1f} % of views"
         )
+        print(_throughput("AclPress (one process, a thread per view)", views, seconds, cpu))
         if mediapipe_python is not None:
             theirs = _mediapipe(mediapipe_python, list(paths.values()), folder / "mp.npz")
             their_seconds = sum(float(v) for key, v in theirs.items() if key.endswith(":seconds"))
             print(
-                f"mediapipe 0.10.14 (its own runtime, one process, same files): {views / their_seconds:.1f} views/s; "
-                f"AclPress / mediapipe = {their_seconds / seconds:.2f}"
+                f"mediapipe 0.10.14 (its own runtime, one process, views in turn): {views / their_seconds:.1f} views/s"
+            )
+            wall, their_cpu = _mediapipe_parallel(mediapipe_python, list(paths.values()), folder)
+            print(_throughput("mediapipe 0.10.14, one process per view (our parallelism)", views, wall, their_cpu))
+            print(
+                f"AclPress / mediapipe at equal parallelism: {wall / seconds:.2f} x in views/s (target 1.5), "
+                f"{(views / cpu) / (views / their_cpu):.2f} x per core"
             )
         if pose2sim_wheel is not None:
             _compare_held_out(pose2sim_wheel, folder, mediapipe_python)

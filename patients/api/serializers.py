@@ -1,9 +1,12 @@
 from __future__ import annotations
 
+from django.contrib.auth import get_user_model
+from django.contrib.auth.password_validation import validate_password
+from django.core.exceptions import ValidationError as DjangoValidationError
 from rest_framework import serializers
 
 from patients.api.base import ClinicScopedModelSerializer, ScopedRelatedField
-from patients.models import Clinic, Machine, Patient
+from patients.models import Clinic, Machine, Membership, Patient, admin_clinic_ids
 
 
 class ClinicSerializer(ClinicScopedModelSerializer):
@@ -50,3 +53,52 @@ class PatientSerializer(ClinicScopedModelSerializer):
         ]
         read_only_fields = ["modified"]
         validators = []  # (clinic, code) is checked by Patient.clean(), after the clinic default
+
+
+class MembershipSerializer(serializers.ModelSerializer):
+    """A clinic's member; POST creates the user when the username is new (the password validators run)."""
+
+    username = serializers.CharField(source="user.username", max_length=150)
+    password = serializers.CharField(write_only=True, required=False, trim_whitespace=False, max_length=4096)
+    clinic = ScopedRelatedField(Clinic)
+
+    class Meta:
+        model = Membership
+        fields = ["id", "clinic", "username", "role", "password"]
+
+    def validate_username(self, value: str) -> str:
+        if self.instance is not None and value != self.instance.user.username:
+            raise serializers.ValidationError("a member's username cannot change; remove and add them")
+        return value
+
+    def validate(self, attrs):
+        if attrs.get("clinic") is not None and attrs["clinic"].pk not in admin_clinic_ids(self.context["request"].user):
+            raise serializers.ValidationError({"clinic": "you are not an admin of this clinic"})
+        if self.instance is None:
+            attrs["user"] = self._user(attrs.pop("user")["username"], attrs.pop("password", None))
+            if Membership.objects.filter(user=attrs["user"], clinic=attrs["clinic"]).exists():
+                raise serializers.ValidationError({"username": "is already a member of this clinic"})
+        return attrs
+
+    @staticmethod
+    def _user(username: str, password: str | None):
+        users = get_user_model().objects
+        existing = users.filter(username=username).first()
+        if existing is not None:
+            return existing
+        if not password:
+            raise serializers.ValidationError({"password": "is required for a new user"})
+        user = users.model(username=username)
+        try:
+            validate_password(password, user)
+        except DjangoValidationError as exc:
+            raise serializers.ValidationError({"password": exc.messages}) from exc
+        user.set_password(password)
+        user.save()
+        return user
+
+    def update(self, instance, validated_data):
+        validated_data.pop("user", None)
+        validated_data.pop("password", None)
+        validated_data.pop("clinic", None)  # a membership stays in its clinic
+        return super().update(instance, validated_data)

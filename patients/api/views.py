@@ -8,7 +8,7 @@ from rest_framework.response import Response
 
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.api.filters import AuditEventFilter, MachineFilter, PatientFilter
-from patients.api.serializers import ClinicSerializer, MachineSerializer, PatientSerializer
+from patients.api.serializers import ClinicSerializer, MachineSerializer, MembershipSerializer, PatientSerializer
 from patients.models import AuditEvent, Clinic, Machine, Membership, Patient, admin_clinic_ids
 
 
@@ -86,3 +86,42 @@ class AuditEventViewSet(mixins.ListModelMixin, viewsets.GenericViewSet):
     def get_queryset(self):
         admin_of = Membership.objects.filter(user=self.request.user, role=Membership.ADMIN).values("clinic_id")
         return AuditEvent.objects.filter(clinic_id__in=admin_of).select_related("user")
+
+
+class MembershipViewSet(
+    mixins.ListModelMixin,
+    mixins.RetrieveModelMixin,
+    mixins.CreateModelMixin,
+    mixins.UpdateModelMixin,
+    mixins.DestroyModelMixin,
+    viewsets.GenericViewSet,
+):
+    """A clinic admin's members: add (creating the user if new), change role, remove from the clinic.
+
+    Only the clinics the caller administers are in the queryset: a therapist sees none (403 on writes,
+    an empty list on reads), another clinic's membership is a 404. Removing a member keeps the user
+    and their audit trail; the caller cannot remove or demote themselves (a clinic keeps an admin).
+    """
+
+    serializer_class = MembershipSerializer
+    filterset_fields = []
+    http_method_names = ["get", "post", "patch", "delete", "head", "options"]
+
+    def get_queryset(self):
+        members = Membership.objects.filter(clinic_id__in=admin_clinic_ids(self.request.user))
+        return members.select_related("user").order_by("clinic_id", "user__username")
+
+    def check_permissions(self, request):
+        super().check_permissions(request)
+        if request.method not in ("GET", "HEAD", "OPTIONS") and not admin_clinic_ids(request.user):
+            raise PermissionDenied("only a clinic admin may manage members")
+
+    def perform_update(self, serializer):
+        if serializer.instance.user_id == self.request.user.pk:
+            raise PermissionDenied("you cannot change your own role")
+        serializer.save()
+
+    def perform_destroy(self, instance):
+        if instance.user_id == self.request.user.pk:
+            raise PermissionDenied("you cannot remove yourself")
+        instance.delete()
