@@ -23,7 +23,7 @@ from pathlib import Path
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
 from django.conf import settings
-from django.db import connection
+from django.db import connection, transaction
 from django.utils import timezone
 
 import estimation
@@ -160,20 +160,28 @@ def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report
         message = f"an internal error stopped the estimation (run {run.pk}); the log is kept for support"
         return _fail(trial, run, message, worker)
     run.store_result(result)
-    run.status = EstimationRun.DONE
-    run.finished_at = timezone.now()
-    run.save()
-    if not trial.succeed(run, worker=worker, calibration=_calibration_used(trial)):
-        return _superseded(run)
-    return "done"
+    return _finish(trial, run, worker, EstimationRun.DONE)
 
 
-def _superseded(run: EstimationRun) -> str:
-    """This run was taken over as stale while it still worked: the trial keeps the other run's outcome."""
-    EstimationRun.objects.filter(pk=run.pk).update(
-        status=EstimationRun.FAILED, error="taken over by another worker before it finished"
-    )
-    return "superseded"
+def _finish(trial: Trial, run: EstimationRun, worker: str, outcome: str, message: str = "") -> str:
+    """The run's outcome and the trial's, in one transaction: a process killed in between leaves neither.
+
+    Only the worker that holds the trial may finish it; a run taken over as stale while it still
+    worked is recorded as failed, and the trial keeps the other run's outcome.
+    """
+    run.status, run.error, run.finished_at = outcome, message, timezone.now()
+    with transaction.atomic():
+        run.save()
+        if outcome == EstimationRun.DONE:
+            held = trial.succeed(run, worker=worker, calibration=_calibration_used(trial))
+        else:
+            held = trial.fail(message, worker=worker)
+        if not held:
+            EstimationRun.objects.filter(pk=run.pk).update(
+                status=EstimationRun.FAILED, error="taken over by another worker before it finished"
+            )
+            return "superseded"
+    return "done" if outcome == EstimationRun.DONE else "failed"
 
 
 def _calibration_used(trial: Trial) -> tuple[str, str]:
@@ -185,10 +193,4 @@ def _calibration_used(trial: Trial) -> tuple[str, str]:
 
 
 def _fail(trial: Trial, run: EstimationRun, message: str, worker: str) -> str:
-    run.status = EstimationRun.FAILED
-    run.error = message
-    run.finished_at = timezone.now()
-    run.save()
-    if not trial.fail(message, worker=worker):
-        return _superseded(run)
-    return "failed"
+    return _finish(trial, run, worker, EstimationRun.FAILED, message)

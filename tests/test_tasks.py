@@ -73,6 +73,19 @@ def test_a_run_taken_over_as_stale_does_not_finish_the_trial_twice(stored_trial)
     assert Trial.objects.get(pk=stored_trial.pk).current_run == first
 
 
+class _Killed(BaseException):
+    """Stands for a SIGKILL: nothing after it runs, no handler catches it."""
+
+
+def test_a_run_is_never_left_done_without_its_trial(stored_trial) -> None:
+    """Regression (the fault harness): killed between writing the run and the trial, a run read done twice."""
+    with mock.patch.object(Trial, "succeed", side_effect=_Killed), pytest.raises(_Killed):
+        process_trial(stored_trial.pk)
+    # The run stays open (the takeover closes it as failed); it never reads done beside a trial that is not.
+    assert list(EstimationRun.objects.values_list("status", flat=True)) == ["running"]
+    assert Trial.objects.get(pk=stored_trial.pk).status == Trial.RUNNING
+
+
 @pytest.mark.django_db(transaction=True)  # the heartbeat thread writes on its own connection
 @override_settings(ACLPRESS_HEARTBEAT_S=1)
 def test_a_long_run_keeps_beating(stored_trial) -> None:
