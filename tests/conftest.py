@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime
 import math
+import os
 import zipfile
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from django.contrib.auth import get_user_model
 from rest_framework.test import APIClient
 
 from estimation.io.calibration import Camera
+from estimation.pose import ModelStore
 from patients.models import Clinic, Machine, Membership, Patient
 from sessions.models import Session
 from synth import CohortSpec, generate_cohort
@@ -90,3 +92,28 @@ def clinic_world(db):
         "session_b": session_b,
         "client": client,
     }
+
+
+FOOTAGE = Path(os.environ.get("ACLPRESS_FOOTAGE", Path.home() / ".cache" / "aclpress" / "wheels"))
+SPORTS2D = FOOTAGE / "sports2d-0.8.34-py3-none-any.whl"
+POSE2SIM = FOOTAGE / "pose2sim-0.10.49-py3-none-any.whl"
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    missing = [w.name for w in (SPORTS2D, POSE2SIM) if not w.is_file()]
+    if missing:
+        pytest.fail(f"test footage missing ({', '.join(missing)} in {FOOTAGE}): run `make footage`")
+    folder = tmp_path_factory.mktemp("footage")
+    with zipfile.ZipFile(SPORTS2D) as wheel:
+        (folder / "demo.mp4").write_bytes(wheel.read("Sports2D/Demo/demo.mp4"))
+    with zipfile.ZipFile(POSE2SIM) as wheel:
+        for k in range(1, 5):
+            (folder / f"cam0{k}.mp4").write_bytes(wheel.read(f"Pose2Sim/Demo_SinglePerson/videos/cam0{k}.mp4"))
+        (folder / "Calib.qca.txt").write_bytes(wheel.read("Pose2Sim/Demo_SinglePerson/calibration/Calib.qca.txt"))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def models() -> ModelStore:
+    return ModelStore()

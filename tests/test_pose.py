@@ -6,11 +6,8 @@
 
 from __future__ import annotations
 
-import itertools
 import json
-import os
 import shutil
-import zipfile
 from pathlib import Path
 
 import cv2
@@ -21,37 +18,13 @@ from onnx import TensorProto, helper
 
 from estimation import InputError
 from estimation.io import video_bundle_keypoints
-from estimation.io.calibration import camera_to_toml_table, parse_calibration, read_qca
 from estimation.io.tables import JOINT_INDEX, JOINTS
-from estimation.pose import BlazePose, ModelStore, Roi, TopDownConfig, TopDownOnnx, default_model_dir, video_keypoints
+from estimation.pose import BlazePose, ModelStore, Roi, TopDownConfig, TopDownOnnx, default_model_dir
 from estimation.tools.bench_pose import held_out_errors
 from sessions.bundles import import_path
 from sessions.models import Trial
 from sessions.tasks import process_trial
-
-FOOTAGE = Path(os.environ.get("ACLPRESS_FOOTAGE", Path.home() / ".cache" / "aclpress" / "wheels"))
-SPORTS2D = FOOTAGE / "sports2d-0.8.34-py3-none-any.whl"
-POSE2SIM = FOOTAGE / "pose2sim-0.10.49-py3-none-any.whl"
-
-
-@pytest.fixture(scope="module")
-def footage(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    missing = [w.name for w in (SPORTS2D, POSE2SIM) if not w.is_file()]
-    if missing:
-        pytest.fail(f"test footage missing ({', '.join(missing)} in {FOOTAGE}): run `make footage`")
-    folder = tmp_path_factory.mktemp("footage")
-    with zipfile.ZipFile(SPORTS2D) as wheel:
-        (folder / "demo.mp4").write_bytes(wheel.read("Sports2D/Demo/demo.mp4"))
-    with zipfile.ZipFile(POSE2SIM) as wheel:
-        for k in range(1, 5):
-            (folder / f"cam0{k}.mp4").write_bytes(wheel.read(f"Pose2Sim/Demo_SinglePerson/videos/cam0{k}.mp4"))
-        (folder / "Calib.qca.txt").write_bytes(wheel.read("Pose2Sim/Demo_SinglePerson/calibration/Calib.qca.txt"))
-    return folder
-
-
-@pytest.fixture(scope="module")
-def models() -> ModelStore:
-    return ModelStore()
+from tests.footage import qca, stereo_bundle
 
 
 def _track(models: ModelStore, video: Path, frames: int) -> np.ndarray:
@@ -63,76 +36,6 @@ def _track(models: ModelStore, video: Path, frames: int) -> np.ndarray:
         out.append(tracker(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)))
     capture.release()
     return np.asarray(out)
-
-
-def _qca(footage: Path) -> list:
-    return read_qca((footage / "Calib.qca.txt").read_text(), file="Calib.qca.txt")
-
-
-def test_it_reads_the_shipped_qualisys_calibration(footage) -> None:
-    """Known values of cam01 in Pose2Sim's Calib.qca.txt: intrinsics in 1/64 px, position in mm."""
-    cameras = parse_calibration((footage / "Calib.qca.txt").read_bytes(), name="Calib.qca.txt")
-    assert [c.name for c in cameras] == ["cam01", "cam02", "cam03", "cam04"]
-    cam01 = cameras[0]
-    assert cam01.size == (1088, 1920)  # fov_video 0..1087 x 0..1919: the sensor, not the video's 1080
-    np.testing.assert_allclose(cam01.matrix[0, 0], 107599.671875 / 64, rtol=1e-12)
-    np.testing.assert_allclose(cam01.matrix[1, 2], 60680.792969 / 64, rtol=1e-12)
-    np.testing.assert_allclose(cam01.distortion[:4], [-0.046183, 0.139983, 0.000608, 0.00069], rtol=1e-12)
-    # The camera centre -R^T t is the file's position in metres (to rounding of the parsed floats).
-    np.testing.assert_allclose(-cam01.rotation.T @ cam01.translation, [1.4602324, -1.9091590, 1.8965059], atol=1e-6)
-
-
-def test_a_malformed_qualisys_file_is_refused_with_a_sentence() -> None:
-    with pytest.raises(InputError, match="Calib.qca.txt: is not a Qualisys calibration"):
-        parse_calibration(b"<calibration><cameras>", name="Calib.qca.txt")
-    with pytest.raises(InputError, match="camera c1: focalLengthU: is missing"):
-        parse_calibration(
-            b'<calibration><camera serial="c1"><fov_video left="0" top="0" right="9" bottom="9"/>'
-            b"<transform/><intrinsic/></camera></calibration>",
-            name="Calib.qca.txt",
-        )
-
-
-def test_the_shipped_pose2sim_calibration_is_accepted_for_its_1080_column_videos(footage, tmp_path) -> None:
-    """cam01 and cam02 hold 1080 columns; the calibration gives the sensor's 1088: within the tolerance."""
-    bundle = tmp_path / "bundle"
-    bundle.mkdir()
-    shutil.copy(footage / "Calib.qca.txt", bundle / "Calib.qca.txt")
-    for name in ("cam01", "cam02"):
-        shutil.copy(footage / f"{name}.mp4", bundle / f"{name}.mp4")
-    doc = {"format": "aclpress-trial/1", "leg": "left", "calibration": "Calib.qca.txt"}
-    doc["views"] = {name: f"{name}.mp4" for name in ("cam01", "cam02", "cam03", "cam04")}
-    for name in ("cam03", "cam04"):
-        shutil.copy(footage / f"{name}.mp4", bundle / f"{name}.mp4")
-    (bundle / "trial.json").write_text(json.dumps(doc))
-    seen = []
-    keypoints = video_bundle_keypoints(bundle)
-    assert len(keypoints.notes) == 2 and all("1080x1920" in n and "1088x1920" in n for n in keypoints.notes)
-    assert keypoints.notes[0].startswith("cam01.mp4: frames are 1080x1920 per view but the calibration is for")
-    for name, array in keypoints.views.items():
-        seen.append(name)
-        assert np.isfinite(array[:, JOINT_INDEX["hip_left"], 0]).mean() >= 0.95, name
-    assert sorted(seen) == ["cam01", "cam02", "cam03", "cam04"]
-
-
-def test_a_calibration_off_by_17_px_is_refused(footage, tmp_path) -> None:
-    bundle = _stereo_bundle(footage, tmp_path / "bundle")
-    toml = (bundle / "calibration.toml").read_text().replace("size = [1088, 1920]", "size = [1105, 1920]")
-    (bundle / "calibration.toml").write_text(toml)
-    with pytest.raises(
-        InputError, match="cam03.mp4: frames are 1088x1920 per view but the calibration is for 1105x1920"
-    ):
-        video_bundle_keypoints(bundle)
-
-
-def test_progress_is_reported_for_a_short_video(footage, models, tmp_path) -> None:
-    cameras = [c for c in _qca(footage) if c.name in ("cam03", "cam04")]
-    fractions: list[float] = []
-    video_keypoints(
-        {c.name: footage / f"{c.name}.mp4" for c in cameras}, cameras, models=models, progress=fractions.append
-    )
-    assert fractions[-1] == 1.0 and len(fractions) >= 10
-    assert all(a <= b for a, b in itertools.pairwise(fractions))  # it only moves forward
 
 
 def test_it_finds_hips_knees_and_ankles_where_the_person_is(footage, models) -> None:
@@ -150,7 +53,7 @@ def test_it_finds_hips_knees_and_ankles_where_the_person_is(footage, models) -> 
 
 
 def test_held_out_views_agree_with_the_triangulated_hip(footage, models) -> None:
-    cameras = _qca(footage)
+    cameras = qca(footage)
     hips = []
     for cam in cameras:
         joints = _track(models, footage / f"{cam.name}.mp4", 100)
@@ -164,28 +67,8 @@ def test_held_out_views_agree_with_the_triangulated_hip(footage, models) -> None
     assert np.median(medians) < 45.0
 
 
-def _stereo_bundle(footage: Path, folder: Path) -> Path:
-    cameras = [c for c in _qca(footage) if c.name in ("cam03", "cam04")]
-    folder.mkdir()
-    lines = []
-    for cam in cameras:
-        lines.append(f"[{cam.name}]")
-        for key, value in camera_to_toml_table(cam).items():
-            lines.append(f"{key} = {str(value).lower() if isinstance(value, bool) else json.dumps(value)}")
-        shutil.copy(footage / f"{cam.name}.mp4", folder / f"{cam.name}.mp4")
-    (folder / "calibration.toml").write_text("\n".join(lines) + "\n")
-    trial = {
-        "format": "aclpress-trial/1",
-        "leg": "left",
-        "calibration": "calibration.toml",
-        "views": {c.name: f"{c.name}.mp4" for c in cameras},
-    }
-    (folder / "trial.json").write_text(json.dumps(trial))
-    return folder
-
-
 def test_a_video_bundle_gives_keypoints_for_every_view(footage, tmp_path) -> None:
-    keypoints = video_bundle_keypoints(_stereo_bundle(footage, tmp_path / "bundle"))
+    keypoints = video_bundle_keypoints(stereo_bundle(footage, tmp_path / "bundle"))
     assert set(keypoints.views) == {"cam03", "cam04"}
     assert keypoints.times.size == 100
     np.testing.assert_allclose(np.diff(keypoints.times), 1 / 60, rtol=1e-6)  # frame / container fps
@@ -194,7 +77,7 @@ def test_a_video_bundle_gives_keypoints_for_every_view(footage, tmp_path) -> Non
 
 
 def test_bad_videos_end_in_sentences(footage, tmp_path) -> None:
-    bundle = _stereo_bundle(footage, tmp_path / "bundle")
+    bundle = stereo_bundle(footage, tmp_path / "bundle")
     data = (bundle / "cam04.mp4").read_bytes()
     (bundle / "cam04.mp4").write_bytes(data[: len(data) // 3])
     with pytest.raises(InputError, match="cam04.mp4|truncated|different numbers of frames|cannot|not a video"):
@@ -237,7 +120,7 @@ def test_the_machines_region_of_interest_picks_the_patient_not_the_bystander(foo
 
 
 def test_a_video_trial_runs_in_the_worker_and_keeps_overlay_frames(footage, tmp_path, clinic_world) -> None:
-    trial = import_path(clinic_world["session_a"], _stereo_bundle(footage, tmp_path / "bundle"))
+    trial = import_path(clinic_world["session_a"], stereo_bundle(footage, tmp_path / "bundle"))
     trial.queue()
     assert process_trial(trial.pk) == "done"
     trial.refresh_from_db()
@@ -326,7 +209,7 @@ def test_a_bad_pose_model_file_is_named(tmp_path) -> None:
 def test_the_configured_top_down_model_replaces_blazepose_for_video(footage, tmp_path, monkeypatch) -> None:
     config = _simcc_model(tmp_path, width=192, height=256, peaks={})
     monkeypatch.setenv("ACLPRESS_POSE_MODEL", str(config))
-    keypoints = video_bundle_keypoints(_stereo_bundle(footage, tmp_path / "bundle"))
+    keypoints = video_bundle_keypoints(stereo_bundle(footage, tmp_path / "bundle"))
     hips = keypoints.views["cam03"][:, JOINT_INDEX["hip_left"]]
     ankles = keypoints.views["cam03"][:, JOINT_INDEX["ankle_left"]]
     # The stand-in model puts every keypoint at the crop centre: the person region's centre.
@@ -335,7 +218,7 @@ def test_the_configured_top_down_model_replaces_blazepose_for_video(footage, tmp
 
 
 def test_a_side_by_side_stereo_video_splits_into_both_views(footage, tmp_path) -> None:
-    bundle = _stereo_bundle(footage, tmp_path / "bundle")
+    bundle = stereo_bundle(footage, tmp_path / "bundle")
     left, right = (cv2.VideoCapture(str(bundle / f"{c}.mp4")) for c in ("cam03", "cam04"))
     writer = cv2.VideoWriter(str(bundle / "stereo.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 60.0, (2 * 1088, 1920))
     for _ in range(40):

@@ -195,8 +195,15 @@ def video_keypoints(
             return found
 
         # One thread per video file: views are independent trackers, so two cameras use two cores.
-        with ThreadPoolExecutor(max_workers=len(streams)) as pool:
-            arrays = {name: frames for result in pool.map(track, streams) for name, frames in result.items()}
+        # OpenCV's own worker threads (resize, colour conversion, warps) would only compete with
+        # them: one thread each measured 16 % more views per second on two cores (docs/pose.md).
+        opencv_threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            with ThreadPoolExecutor(max_workers=len(streams)) as pool:
+                arrays = {name: frames for result in pool.map(track, streams) for name, frames in result.items()}
+        finally:
+            cv2.setNumThreads(opencv_threads)
     finally:
         _release(streams)
     decoded, views = _checked_views(arrays, total, names)
