@@ -22,14 +22,12 @@ import time
 from pathlib import Path
 
 import pytest
-from django.conf import settings
-from django.db import connection
 
 from sessions.bundles import import_path
 from sessions.models import EstimationRun, Trial
+from tests.workers import ROOT, Worker, worker_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.django_db(transaction=True)]
-ROOT = Path(__file__).resolve().parent.parent
 RECOVERY_S = 120
 #: Short timings, so a stale run is noticed in seconds (production: 10 s beats, 60 s stale).
 TIMINGS = {
@@ -84,65 +82,6 @@ class Redis:
         self.process.wait()
 
 
-def _env(broker: str) -> dict[str, str]:
-    db = settings.DATABASES["default"]
-    url = f"postgres://{db['USER']}@{db['HOST']}:{db['PORT']}/{connection.settings_dict['NAME']}"
-    return dict(os.environ, DATABASE_URL=url, CELERY_BROKER_URL=broker, **TIMINGS)
-
-
-class Worker:
-    """A worker with an embedded beat, in a process group of its own."""
-
-    def __init__(self, broker: str, folder: Path) -> None:
-        self.broker, self.folder, self.process, self.starts = broker, folder, None, 0
-
-    def start(self) -> None:
-        self.starts += 1
-        log = self.folder / f"worker-{self.starts}.log"
-        self.process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "celery",
-                "-A",
-                "aclpress_web",
-                "worker",
-                "-B",
-                "--schedule",
-                str(self.folder / f"beat-{self.starts}"),
-                "--concurrency",
-                "2",
-                "-l",
-                "info",
-                "--without-gossip",
-                "--without-mingle",
-                "--without-heartbeat",
-            ],
-            cwd=ROOT,
-            env=_env(self.broker),
-            stdout=open(log, "wb"),
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        deadline = time.monotonic() + 60
-        while b"ready." not in log.read_bytes():
-            if self.process.poll() is not None or time.monotonic() > deadline:
-                raise AssertionError(f"the worker did not start:\n{log.read_text()}")
-            time.sleep(0.1)
-
-    def children(self) -> list[int]:
-        found = subprocess.run(["pgrep", "-P", str(self.process.pid)], capture_output=True, text=True).stdout
-        return [int(pid) for pid in found.split()]
-
-    def kill_group(self) -> None:
-        os.killpg(self.process.pid, signal.SIGKILL)
-        self.process.wait()
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.kill_group()
-
-
 def _wait_until_running(seconds: float = 30) -> None:
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -162,7 +101,7 @@ def _upload_while_broker_down(bundle: Path, session_id: int, broker: str) -> Non
         f"trial = import_path(Session.objects.get(pk={session_id}), Path({str(bundle)!r}))\n"
         "assert enqueue(trial)\n"
     )
-    env = dict(_env(broker), DJANGO_SETTINGS_MODULE="aclpress_web.settings")
+    env = worker_env(broker, DJANGO_SETTINGS_MODULE="aclpress_web.settings", **TIMINGS)
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
 
@@ -170,7 +109,7 @@ def _upload_while_broker_down(bundle: Path, session_id: int, broker: str) -> Non
 def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_bundle, tmp_path, capsys) -> None:
     redis = Redis(tmp_path)
     redis.start()
-    worker = Worker(redis.url, tmp_path)
+    worker = Worker(redis.url, tmp_path, concurrency=2, beat=True, **TIMINGS)
     session = clinic_world["session_a"]
 
     def queue_batch(count: int) -> None:
@@ -212,7 +151,8 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
             time.sleep(0.5)
         recovered_s = time.monotonic() - last_fault
     finally:
-        worker.stop()
+        if worker.process is not None and worker.process.poll() is None:
+            worker.kill_group()
         redis.stop()
     trials = Trial.objects.count()
     done = Trial.objects.filter(status=Trial.DONE).count()
