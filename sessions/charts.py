@@ -165,10 +165,29 @@ def geometry_figure(geometry: dict) -> go.Figure:
                 name="PCA plane",
             )
         )
-    figure.update_layout(
-        title="Hip point cloud",
-        height=420,
-        margin={"l": 0, "r": 0, "t": 40, "b": 0},
-        scene={"aspectmode": "data", "xaxis_title": "X (m)", "yaxis_title": "Y (m)", "zaxis_title": "Z (m)"},
-    )
+    ranges, hidden = _framed(points)
+    scene = {"aspectmode": "data", "xaxis_title": "X (m)", "yaxis_title": "Y (m)", "zaxis_title": "Z (m)"}
+    for axis, span in zip(("xaxis", "yaxis", "zaxis"), ranges, strict=True):
+        scene[axis] = {"title": scene.pop(f"{axis}_title"), "range": span}
+    title = "Hip point cloud" + (f" ({hidden} far outliers outside the frame)" if hidden else "")
+    figure.update_layout(title=title, height=420, margin={"l": 0, "r": 0, "t": 40, "b": 0}, scene=scene)
     return figure
+
+
+def _framed(points: np.ndarray) -> tuple[list[list[float]], int]:
+    """Axis ranges around the cloud's inliers (15 % margin), and how many points fall outside them.
+
+    Inliers lie within Tukey's far fences (3 interquartile ranges beyond the quartiles) on every
+    axis. A few triangulation outliers metres away would otherwise set the axes, and the cloud the
+    therapist looks at would shrink to a dot (one outlier at 15 m did).
+    """
+    finite = points[np.isfinite(points).all(axis=1)]
+    if not len(finite):
+        return [[-1.0, 1.0]] * 3, 0
+    q1, q3 = np.percentile(finite, [25, 75], axis=0)
+    fence = 3.0 * (q3 - q1)
+    inside = np.all((finite >= q1 - fence) & (finite <= q3 + fence), axis=1)
+    low, high = finite[inside].min(axis=0), finite[inside].max(axis=0)
+    margin = max(0.05, 0.15 * float(np.max(high - low)))
+    ranges = [[float(a - margin), float(b + margin)] for a, b in zip(low, high, strict=True)]
+    return ranges, int(np.sum(~inside))

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import shutil
 
+import numpy as np
 import pytest
 from django.test import Client
 
 from sessions.bundles import import_path
+from sessions.charts import geometry_figure
 from sessions.models import Trial
 from sessions.tasks import process_trial
 from tests.conftest import zip_folder
@@ -185,3 +187,20 @@ def test_sessions_are_created_and_edited_with_a_validated_form(clinic_world) -> 
     assert outsider.get(f"/patients/{patient.pk}/sessions/{session.pk}/").status_code == 404
     # Another clinic's patient's id with one's own session's id: still 404.
     assert outsider.get(f"/patients/{clinic_world['patient_b'].pk}/sessions/{session.pk}/").status_code == 404
+
+
+def test_the_hip_cloud_is_framed_to_the_data_not_to_a_far_outlier() -> None:
+    """Regression: one triangulation outlier 15 m away set the axes, and the cloud was a dot."""
+    rng = np.random.default_rng(3)
+    along = rng.uniform(0.0, 0.3, 40)  # few points: a percentile frame would still reach for the outlier
+    cloud = np.column_stack([0.1 + along, 0.4 + 0.5 * along, 2.0 + rng.normal(0, 0.003, 40)])
+    points = np.vstack([cloud, [[0.2, 0.5, 15.0]]])
+    figure = geometry_figure(
+        {"points_m": points.tolist(), "line": {"origin_m": [0.1, 0.4, 2.0], "direction": [0.89, 0.45, 0.0]}}
+    )
+    scene = figure.layout.scene
+    for axis, column in ((scene.xaxis, 0), (scene.yaxis, 1), (scene.zaxis, 2)):
+        low, high = axis.range
+        assert low <= cloud[:, column].min() and cloud[:, column].max() <= high  # the whole cloud is in frame
+        assert high - low < 1.0  # and framed to it: the cloud spans 0.3 m at most
+    assert "1 far outliers" in figure.layout.title.text
