@@ -46,6 +46,15 @@ class CohortSpec:
         """Three ACLR patients over four weeks and two controls: 56 tests before drop-outs."""
         return cls(aclr_patients=3, control_patients=2, weeks=4, camera_hz=camera_hz, target_tests=50)
 
+    @classmethod
+    def demo(cls, camera_hz: float = 8.0) -> CohortSpec:
+        """``make demo``'s cohort: three ACLR patients and two controls over the whole 12-week programme.
+
+        140 of the 240 possible tests (the full cohort keeps 505 of 1,152): enough that most weeks of
+        each patient's involved leg at 50 % body weight have a trial, so the trends mean something.
+        """
+        return cls(aclr_patients=3, control_patients=2, weeks=12, camera_hz=camera_hz, target_tests=140)
+
 
 def _hidden_machine(rng: np.random.Generator, family: Family) -> dict[str, float]:
     """What no spec sheet gives: friction and the share of the body that rides with the sled."""

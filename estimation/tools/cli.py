@@ -89,7 +89,10 @@ def _keypoints(args: argparse.Namespace) -> None:
 def _synth(args: argparse.Namespace) -> None:
     from synth import CohortSpec, generate_cohort  # noqa: PLC0415 - the simulator, outside the estimator
 
-    spec = CohortSpec.small(camera_hz=args.camera_hz) if args.small else CohortSpec(camera_hz=args.camera_hz)
+    if args.small and args.demo:
+        raise SystemExit("error: choose --small or --demo, not both")
+    size = CohortSpec.small if args.small else CohortSpec.demo if args.demo else CohortSpec
+    spec = size(camera_hz=args.camera_hz)
     truth = generate_cohort(Path(args.out), seed=args.seed, spec=spec, family=args.family)
     print(f"wrote {len(truth['trials'])} trials to {args.out} (ground truth: {args.out}/ground_truth.json)")
 
@@ -152,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     synth.add_argument("out", type=Path)
     synth.add_argument("--seed", type=int, default=0)
     synth.add_argument("--small", action="store_true", help="3 ACLR patients x 4 weeks + 2 controls")
+    synth.add_argument("--demo", action="store_true", help="3 ACLR patients + 2 controls x the 12-week programme")
     synth.add_argument("--camera-hz", type=float, default=8.0)
     synth.add_argument("--family", choices=("tuning", "held_out"), default="tuning", help="docs/methods.md")
     synth.set_defaults(handler=_synth)
