@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import datetime
+
 from django.contrib.auth.decorators import login_required
+from django.core.cache import cache
+from django.core.paginator import Paginator
 from django.db.models import Count, Max, Q
 from django.shortcuts import get_object_or_404, render
 
-from patients.models import AuditEvent, Machine, Patient, clinic_ids
+from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
 from .exports import csv_response
+from .glance import Glance, glance_cells, patient_glances, weeks_since
 from .models import Trial
-from .progress import DEFAULT_LOAD, cached_cohort_summary, parse_load, patient_progress
+from .progress import DEFAULT_LOAD, cached_cohort_summary, inputs_key, parse_load, patient_progress
 
 
 @login_required
@@ -43,9 +48,56 @@ def patient_list(request):
         ]
         return csv_response("patients.csv", rows)
     machines = Machine.objects.for_user(request.user)
-    return render(
-        request, "sessions/patient_list.html", {"patients": patients, "q": query, "group": group, "machines": machines}
-    )
+    patients = list(patients)
+    glances = _cached_glances(request.user, patients)
+    threshold = _threshold(request.user)
+    for patient in patients:  # all of them: the sort keys need every patient's glance
+        patient.glance = glances.get(patient.pk, Glance())
+        patient.weeks_since_surgery = weeks_since(patient.surgery_date)
+    sort = request.GET.get("sort", "code")
+    patients.sort(key=_SORTS.get(sort, _SORTS["code"]))
+    page = Paginator(patients, PATIENTS_PER_PAGE).get_page(request.GET.get("page"))
+    for patient in page:
+        patient.cells = glance_cells(patient.glance, threshold)
+    context = {
+        "patients": page,
+        "page": page,
+        "q": query,
+        "group": group,
+        "machines": machines,
+        "sort": sort,
+        "threshold": threshold,
+    }
+    return render(request, "sessions/patient_list.html", context)
+
+
+#: Rows per page of the patient list (sorted over all patients first).
+PATIENTS_PER_PAGE = 100
+#: ``?sort=`` keys of the patient list; patients without a value go last.
+_SORTS = {
+    "code": lambda p: p.code,
+    "lsi_reps": lambda p: (p.glance.lsi_reps_pct is None, p.glance.lsi_reps_pct or 0.0),
+    "lsi_peak": lambda p: (p.glance.lsi_peak_pct is None, p.glance.lsi_peak_pct or 0.0),
+    "weeks": lambda p: (p.weeks_since_surgery is None, p.weeks_since_surgery or 0),
+    "last_session": lambda p: (p.last_session is None, p.last_session or datetime.date.min),
+    "failed": lambda p: -p.failed,
+}
+
+
+def _cached_glances(user, patients: list[Patient]) -> dict[int, Glance]:
+    """:func:`patient_glances` of the caller's clinics, recomputed only when a trial, session or patient changes."""
+    key = "patient-glances:" + inputs_key(clinic_ids(user))
+    glances = cache.get(key)
+    if glances is None:
+        glances = patient_glances(Patient.objects.for_user(user).only("pk", "group", "involved_leg"))
+        cache.set(key, glances, timeout=24 * 3600)
+    return glances
+
+
+def _threshold(user) -> float:
+    """The return-to-sport threshold of the caller's (first) clinic."""
+    ids = clinic_ids(user)
+    return Clinic.objects.filter(pk__in=ids).values_list("symmetry_threshold_pct", flat=True).first() or 90.0
 
 
 def _weekly_rows(patient: Patient, progress: dict, sessions) -> list[dict]:

@@ -86,6 +86,16 @@ def _state(queryset) -> str:
     return f"{state['n']}@{state['last'].isoformat() if state['last'] else 'none'}"
 
 
+def inputs_key(clinic_ids: list[int]) -> str:
+    """A cache key that changes whenever a trial, session or patient of these clinics does."""
+    inputs = (
+        Trial.objects.filter(session__patient__clinic__in=clinic_ids),
+        Session.objects.filter(patient__clinic__in=clinic_ids),
+        Patient.objects.filter(clinic__in=clinic_ids),
+    )
+    return ",".join(map(str, sorted(clinic_ids))) + ":" + ":".join(map(_state, inputs))
+
+
 def cached_cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
     """:func:`cohort_summary`, recomputed only when one of its inputs changed.
 
@@ -95,12 +105,7 @@ def cached_cohort_summary(clinic_ids: list[int]) -> dict[str, Any]:
     takes about 0.65 s on PostgreSQL; a page or an API client asking again gets it from the
     cache (Django's cache: per process by default, shared when a cache server is configured).
     """
-    inputs = (
-        Trial.objects.filter(session__patient__clinic__in=clinic_ids),
-        Session.objects.filter(patient__clinic__in=clinic_ids),
-        Patient.objects.filter(clinic__in=clinic_ids),
-    )
-    key = "cohort-summary:" + ",".join(map(str, sorted(clinic_ids))) + ":" + ":".join(map(_state, inputs))
+    key = "cohort-summary:" + inputs_key(clinic_ids)
     summary = cache.get(key)
     if summary is None:
         summary = cohort_summary(clinic_ids)

@@ -187,3 +187,23 @@ def test_a_calibrated_peaks_interval_reaches_the_progress_document_and_its_chart
     client.force_login(clinic_world["owner"])
     page = client.get(f"/patients/{patient.pk}/").content.decode()
     assert '"error_y"' in page and '"arrayminus"' in page
+
+
+def test_the_patient_list_shows_where_each_patient_stands(clinic_world, client) -> None:
+    """LSI = involved / uninvolved x 100 in the latest week with both legs, against the clinic's threshold."""
+    patient = clinic_world["patient_a"]  # involved leg: left; the clinic's threshold: 90 %
+    Patient.objects.filter(pk=patient.pk).update(surgery_date=datetime.date.today() - datetime.timedelta(weeks=10))
+    for week, left_reps, left_peak in ((1, 8, 800.0), (2, 9, 900.0), (3, 8, 950.0)):
+        _trial(patient, week, "left", 0.5, (left_reps, left_reps), (left_peak, left_peak))
+        _trial(patient, week, "right", 0.5, (10, 10), (1000.0, 1000.0))
+    _trial(patient, 3, "left", 0.3, (2, 2), (100.0, 100.0))  # another load: not the reference
+    other = Patient.objects.create(clinic=clinic_world["clinic_a"], code="P02", group="aclr", involved_leg="right")
+    _trial(other, 1, "right", 0.5, (10, 10), (1000.0, 1000.0))
+    _trial(other, 1, "left", 0.5, (10, 10), (1000.0, 1000.0))
+    client.force_login(clinic_world["owner"])
+    page = client.get("/?sort=lsi_reps").content.decode()
+    assert '<span class="lsi short">80 %</span> <span class="muted">wk 3</span>' in page  # 8 / 10 reps
+    assert '<span class="lsi meets">95 %</span>' in page  # 950 / 1000 N
+    assert "rising" in page and "<td>10</td>" in page  # peaks 800 -> 950; ten weeks since surgery
+    assert page.index(">P01<") < page.index(">P02<")  # 80 % sorts before 100 %
+    assert client.get("/?sort=code").status_code == 200 and client.get("/?sort=nonsense").status_code == 200

@@ -30,6 +30,7 @@ class Command(BaseCommand):
         target = Patient.objects.filter(clinic=clinic).order_by("pk")[patients // 2]
         cache.clear()  # the first cohort-summary request computes it
         for name, path in (
+            ("patient list", "/"),
             ("patient page", f"/patients/{target.pk}/"),
             ("progress endpoint", f"/api/v1/patients/{target.pk}/progress/"),
             ("cohort summary", "/api/v1/cohort/summary/"),
