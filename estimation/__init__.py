@@ -10,6 +10,7 @@ only what this module exports:
   :func:`refuse_unnamed`, :func:`member_kind`, :func:`read_cohort` - checking what a clinic uploads;
 - :func:`parse_calibration`, :func:`parse_pose_regions` - the machine profile's files and fields;
 - :class:`TrialSummary`, :func:`table_one`, :func:`cohort_trends`, :func:`patient_weeks` - the summaries;
+- :func:`limb_symmetry_index`, :func:`minimal_detectable_change` - return-to-sport criteria;
 - :class:`Machine`, :class:`TrialSpec`, :class:`TrialData`, :class:`InputError`, :data:`METHODS`.
 
 The package's folders follow the method: ``io/`` reads what clinics send, the numeric steps
@@ -24,6 +25,7 @@ Criteria Following ACL Reconstruction" (2018); see ``docs/methods.md`` and ``doc
 __version__ = "0.1.0"
 
 from .cohort import run_cohort
+from .criteria import DetectableChange, limb_symmetry_index, minimal_detectable_change
 from .errors import InputError
 from .io import (
     TrialData,
@@ -48,6 +50,7 @@ from .summary import TREND_LOAD_BW, TrialSummary, cohort_trends, patient_weeks, 
 __all__ = [
     "METHODS",
     "TREND_LOAD_BW",
+    "DetectableChange",
     "InputError",
     "Machine",
     "TrialData",
@@ -59,9 +62,11 @@ __all__ = [
     "estimate_kinematics",
     "extract_bundle",
     "extract_upload",
+    "limb_symmetry_index",
     "load_bundle",
     "measure",
     "member_kind",
+    "minimal_detectable_change",
     "parse_calibration",
     "parse_pose_regions",
     "patient_weeks",
