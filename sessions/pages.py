@@ -10,9 +10,11 @@ from django.core.paginator import Paginator
 from django.db.models import Count, Max, Q
 from django.shortcuts import get_object_or_404, render
 
+from estimation import DetectableChange
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
+from .criteria import detectable_changes, patient_criteria
 from .exports import csv_response
 from .glance import Glance, glance_cells, patient_glances, weeks_since
 from .models import Trial
@@ -100,18 +102,31 @@ def _threshold(user) -> float:
     return Clinic.objects.filter(pk__in=ids).values_list("symmetry_threshold_pct", flat=True).first() or 90.0
 
 
-def _weekly_rows(patient: Patient, progress: dict, sessions) -> list[dict]:
-    """The progress weeks with weeks since surgery and the estimated peak force's change from the first week."""
+def _weekly_rows(patient: Patient, progress: dict, sessions, peak_change: DetectableChange | None) -> list[dict]:
+    """The progress weeks with weeks since surgery and the estimated peak force's change from the first week.
+
+    ``beyond_mdc`` says whether that change is larger than the clinic's MDC95 (``None``: no MDC yet).
+    """
     first = progress["weeks"][0] if progress["weeks"] else None
     rows = []
     for week in progress["weeks"]:
         session = next((s for s in sessions if s.week == week["week"]), None)
         since = (session.date - patient.surgery_date).days // 7 if session and patient.surgery_date else None
-        change = None
+        change = beyond = None
         if first and week["peak_force_n"]["estimated"] is not None and first["peak_force_n"]["estimated"]:
             change = 100.0 * (week["peak_force_n"]["estimated"] / first["peak_force_n"]["estimated"] - 1.0)
-        rows.append({**week, "weeks_since_surgery": since, "peak_change_pct": change})
+            difference = week["peak_force_n"]["estimated"] - first["peak_force_n"]["estimated"]
+            beyond = abs(difference) > peak_change.mdc95 if peak_change and week is not first else None
+        rows.append({**week, "weeks_since_surgery": since, "peak_change_pct": change, "beyond_mdc": beyond})
     return rows
+
+
+def _dated(criteria: dict | None, sessions) -> dict | None:
+    """Each criterion's first week met, with its session's date."""
+    dates = {s.week: s.date for s in sessions}
+    for criterion in (criteria or {}).values():
+        criterion["first_met_date"] = dates.get(criterion["first_met_week"])
+    return criteria
 
 
 @login_required
@@ -127,10 +142,13 @@ def patient_detail(request, pk: int):
     sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")
     threshold = patient.clinic.symmetry_threshold_pct
     weeks, trend = progress["weeks"], progress["trend"]
+    changes = detectable_changes([patient.clinic_id])
     context = {
         "patient": patient,
         "progress": progress,
-        "rows": _weekly_rows(patient, progress, sessions),
+        "rows": _weekly_rows(patient, progress, sessions, changes["peak_force_n"]),
+        "criteria": _dated(patient_criteria(patient, threshold), sessions),
+        "changes": changes,
         "sessions": sessions,
         "load": load,
         "leg": progress["leg"],

@@ -207,3 +207,25 @@ def test_the_patient_list_shows_where_each_patient_stands(clinic_world, client) 
     assert "rising" in page and "<td>10</td>" in page  # peaks 800 -> 950; ten weeks since surgery
     assert page.index(">P01<") < page.index(">P02<")  # 80 % sorts before 100 %
     assert client.get("/?sort=code").status_code == 200 and client.get("/?sort=nonsense").status_code == 200
+
+
+def test_the_patient_page_gives_the_criteria_and_the_clinics_mdc(clinic_world, client) -> None:
+    """LSI per week, the first week at the threshold, and MDC95 from the stable legs' week-to-week noise."""
+    patient = clinic_world["patient_a"]  # involved left; threshold 90 %
+    control = Patient.objects.create(clinic=clinic_world["clinic_a"], code="C01", group="control")
+    right_peaks = (1000.0, 1010.0, 990.0, 1000.0)  # the uninvolved leg: differences +10, -20, +10
+    for week, (left_reps, left_peak) in enumerate(((7, 700.0), (8, 850.0), (9, 920.0), (10, 980.0)), start=1):
+        _trial(patient, week, "left", 0.5, (left_reps, left_reps), (left_peak, left_peak))
+        _trial(patient, week, "right", 0.5, (10, 10), (right_peaks[week - 1], right_peaks[week - 1]))
+        for leg in ("left", "right"):
+            _trial(control, week, leg, 0.5, (10, 10), (right_peaks[week - 1], right_peaks[week - 1]))
+    client.force_login(clinic_world["owner"])
+    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    assert "Return-to-sport criteria" in page
+    assert '<span class="lsi meets">98 %</span> (week 4)' in page  # 980 / 1000 N
+    assert '<span class="lsi meets">100 %</span> (week 4)' in page  # 10 / 10 repetitions
+    assert "week 3, 26 Jan 2026" in page  # peak: 920 / 990 = 93 % first meets 90 % in week 3
+    # Three stable legs, each with differences +10, -20, +10 (mean 0): SEM^2 = 3 x 600 / (2 x (9 - 3)) = 150,
+    # MDC95 = 1.96 x sqrt(2) x sqrt(150) = 33.9 N.
+    assert "34 N (3 legs)" in page
+    assert "beyond MDC" in page  # week 2's +150 N is beyond 34 N
