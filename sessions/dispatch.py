@@ -20,7 +20,7 @@ from django.db.models import Q
 from django.utils import timezone
 from kombu.exceptions import OperationalError
 
-from .models import EstimationRun, Trial
+from .models import Trial
 from .scratch import clean_scratch
 from .tasks import process_trial
 
@@ -67,9 +67,7 @@ def sweep_stale_runs() -> int:
     """
     swept = 0
     for trial in Trial.objects.stale():
-        EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
-            status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
-        )
+        trial.close_open_runs()
         if trial.attempts >= settings.ACLPRESS_MAX_ATTEMPTS:
             trial.fail(
                 f"estimation stopped {trial.attempts} times without finishing; please re-run it later",

@@ -129,6 +129,12 @@ class Trial(models.Model):
             == 1
         )
 
+    def close_open_runs(self) -> None:
+        """Runs left open by a worker that died are failed: the takeover and the sweeper both call this."""
+        EstimationRun.objects.filter(trial=self, status=EstimationRun.RUNNING).update(
+            status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
+        )
+
     def beat(self, worker: str, *, progress: float | None = None) -> None:
         """The worker's heartbeat: this run is alive (the sweeper reads ``heartbeat_at``), and how far it is."""
         fields = {"heartbeat_at": timezone.now()} | ({"progress": float(progress)} if progress is not None else {})

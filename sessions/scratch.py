@@ -29,7 +29,8 @@ def scratch_dir(purpose: str) -> tempfile.TemporaryDirectory:
     return tempfile.TemporaryDirectory(prefix=f"aclpress-{purpose}-{os.getpid()}-", dir=root)
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether a process of this machine with this id exists (the scratch folders' and the claims' test)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -45,7 +46,7 @@ def clean_scratch() -> int:
     removed = 0
     for entry in root.glob("aclpress-*") if root.is_dir() else ():
         owner = _OWNER.match(entry.name)
-        if owner and not _alive(int(owner.group(1))):
+        if owner and not process_alive(int(owner.group(1))):
             shutil.rmtree(entry, ignore_errors=True)
             removed += 1
     # Django's spooled uploads carry no process id; none is older than an hour while its request lives.

@@ -31,7 +31,7 @@ from estimation import InputError
 
 from .bundles import machine_calibration, materialize, store_overlays
 from .models import EstimationRun, Trial
-from .scratch import scratch_dir
+from .scratch import process_alive, scratch_dir
 
 log = logging.getLogger(__name__)
 
@@ -45,12 +45,8 @@ def _release_if_claimant_died(trial: Trial) -> None:
     host, _, pid = trial.claimed_by.rpartition(":")
     if trial.status != Trial.RUNNING or host != socket.gethostname() or not pid.isdigit():
         return
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
+    if not process_alive(int(pid)):
         Trial.objects.filter(pk=trial.pk, status=Trial.RUNNING, claimed_by=trial.claimed_by).update(heartbeat_at=None)
-    except PermissionError:
-        pass
 
 
 #: How often the heartbeat thread writes the progress pose estimation reported (the bar's refresh).
@@ -114,9 +110,7 @@ def process_trial(trial_id: int, method: str = "default") -> str:
     else:
         return "skipped"
     trial = Trial.objects.select_related("machine").get(pk=trial_id)
-    EstimationRun.objects.filter(trial=trial, status=EstimationRun.RUNNING).update(
-        status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
-    )
+    trial.close_open_runs()
     run = EstimationRun.objects.create(
         trial=trial,
         pipeline_version=estimation.__version__,
