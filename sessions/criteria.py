@@ -12,24 +12,12 @@ from collections import defaultdict
 
 from django.core.cache import cache
 
-from estimation import TREND_LOAD_BW, DetectableChange, limb_symmetry_index, minimal_detectable_change
+from estimation import DetectableChange, limb_symmetry_index, minimal_detectable_change
 from patients.models import Patient
 
-from .models import Trial
-from .progress import inputs_key
+from .progress import done_at_reference_load, inputs_key
 
 METRICS = {"reps": "current_run__reps_estimated", "peak_force_n": "current_run__peak_force_estimated_n"}
-
-
-def _reference_trials(**filters):
-    return Trial.objects.filter(
-        status=Trial.DONE,
-        current_run__isnull=False,
-        load_fraction_bw__gt=TREND_LOAD_BW - 1e-6,
-        load_fraction_bw__lt=TREND_LOAD_BW + 1e-6,
-        session__patient__archived_at=None,
-        **filters,
-    ).order_by("session__week", "processed_at")
 
 
 def detectable_changes(clinic_ids: list[int]) -> dict[str, DetectableChange | None]:
@@ -37,7 +25,7 @@ def detectable_changes(clinic_ids: list[int]) -> dict[str, DetectableChange | No
     key = "detectable-changes:" + inputs_key(clinic_ids)
     found = cache.get(key)
     if found is None:
-        rows = _reference_trials(session__patient__clinic__in=clinic_ids).values_list(
+        rows = done_at_reference_load(session__patient__clinic__in=clinic_ids).values_list(
             "session__patient_id",
             "session__patient__group",
             "session__patient__involved_leg",
@@ -62,7 +50,7 @@ def patient_criteria(patient: Patient, threshold: float) -> dict[str, dict] | No
     if patient.group != "aclr" or not patient.involved_leg:
         return None
     weekly: dict[int, dict[str, tuple]] = defaultdict(dict)
-    for week, leg, *values in _reference_trials(session__patient=patient).values_list(
+    for week, leg, *values in done_at_reference_load(session__patient=patient).values_list(
         "session__week", "leg", *METRICS.values()
     ):
         weekly[week][leg] = values

@@ -1,9 +1,9 @@
 """Where each patient stands, for the patient list: latest limb symmetry, the trend's direction.
 
 One query for all listed patients: the summary columns of their processed trials at 50 % body
-weight (the programme's reference load). The limb symmetry index is the involved leg's value over
-the uninvolved leg's, x 100, in the latest week that tested both (estimated values: what a clinic
-without an instrumented machine has).
+weight (the programme's reference load, :func:`sessions.progress.done_at_reference_load`). The limb
+symmetry index is the involved leg's value over the uninvolved leg's, x 100, in the latest week that
+tested both (estimated values: what a clinic without an instrumented machine has).
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 from django.utils.html import format_html
 
-from estimation import TREND_LOAD_BW
+from estimation import limb_symmetry_index
 
-from .models import Trial
+from .progress import done_at_reference_load
 
 #: A slope under this share of the mean per week reads as steady, not as a direction.
 STEADY_PER_WEEK = 0.005
@@ -28,10 +28,6 @@ class Glance:
     lsi_week: int | None = None
     #: "up", "down" or "steady": the involved leg's estimated peak force over the weeks.
     peak_trend: str | None = None
-
-
-def _lsi(involved: float | None, other: float | None) -> float | None:
-    return 100.0 * involved / other if involved is not None and other else None
 
 
 def _direction(weeks: list[int], values: list[float]) -> str | None:
@@ -56,28 +52,18 @@ def _glance(involved_leg: str, latest: dict[tuple[int, str], tuple]) -> Glance:
         return Glance(peak_trend=direction)
     week = both[-1]
     (reps, peak), (other_reps, other_peak) = latest[(week, involved_leg)], latest[(week, other_leg)]
-    return Glance(_lsi(reps, other_reps), _lsi(peak, other_peak), week, direction)
+    return Glance(limb_symmetry_index(reps, other_reps), limb_symmetry_index(peak, other_peak), week, direction)
 
 
 def patient_glances(patients) -> dict[int, Glance]:
     """A :class:`Glance` per ACLR patient with an involved leg (controls have none)."""
     involved = {p.pk: p.involved_leg for p in patients if p.group == "aclr" and p.involved_leg}
-    rows = (
-        Trial.objects.filter(
-            status=Trial.DONE,
-            current_run__isnull=False,
-            session__patient__in=list(involved),
-            load_fraction_bw__gt=TREND_LOAD_BW - 1e-6,
-            load_fraction_bw__lt=TREND_LOAD_BW + 1e-6,
-        )
-        .order_by("processed_at")
-        .values_list(
-            "session__patient_id",
-            "session__week",
-            "leg",
-            "current_run__reps_estimated",
-            "current_run__peak_force_estimated_n",
-        )
+    rows = done_at_reference_load(session__patient__in=list(involved)).values_list(
+        "session__patient_id",
+        "session__week",
+        "leg",
+        "current_run__reps_estimated",
+        "current_run__peak_force_estimated_n",
     )
     latest: dict[int, dict[tuple[int, str], tuple]] = {pk: {} for pk in involved}
     for patient, week, leg, reps, peak in rows:

@@ -14,7 +14,7 @@ from typing import Any
 from django.core.cache import cache
 from django.db.models import Count, Max
 
-from estimation import TrialSummary, cohort_trends, patient_weeks, table_one
+from estimation import TREND_LOAD_BW, TrialSummary, cohort_trends, patient_weeks, table_one
 from patients.models import Patient
 
 from .models import Session, Trial
@@ -43,6 +43,16 @@ _INTERVAL = ("peak_force_low_n", "peak_force_high_n")
 
 def _done(**filters):
     return Trial.objects.filter(status=Trial.DONE, current_run__isnull=False, **filters)
+
+
+def done_at_reference_load(**filters):
+    """Processed trials at the programme's reference load (``TREND_LOAD_BW``), in week and processing order.
+
+    The patient list's glances and the patient page's criteria read these; of several trials of one
+    week and leg, the last processed comes last.
+    """
+    near = {"load_fraction_bw__gt": TREND_LOAD_BW - 1e-6, "load_fraction_bw__lt": TREND_LOAD_BW + 1e-6}
+    return _done(session__patient__archived_at=None, **near, **filters).order_by("session__week", "processed_at")
 
 
 def _summaries(queryset, *, leave_out: tuple[str, ...] = ()) -> list[TrialSummary]:
