@@ -35,7 +35,8 @@ SINGLE_FILES = {
     "encoder": ("encoder",),
     "force_plate": ("force_plate",),
 }
-_VIDEO_FIELDS = ("left_video", "right_video", "stereo_video")
+#: A single-file field's bundle-member kind, where the two differ (the limits go by kind).
+_FIELD_KIND = {"left_video": "video", "right_video": "video"}
 _CHUNK = 1024 * 1024
 
 
@@ -109,7 +110,7 @@ def unpack_upload(
             )
         target = folder / name
         target.parent.mkdir(parents=True, exist_ok=True)
-        limit = limits.video_bytes if field in _VIDEO_FIELDS else limits.table_bytes
+        limit = limits.for_kind(_FIELD_KIND.get(field, field))
         _copy(upload.chunks(_CHUNK), target, limit, upload.name or name)
     return folder
 
