@@ -8,7 +8,14 @@ from patients.api.auth import TokenView
 from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, MembershipViewSet, PatientViewSet
 from sessions import pages as session_pages
 from sessions import views as session_views
-from sessions.api.views import CohortSummaryView, PatientProgressViewSet, SessionViewSet, TrialViewSet
+from sessions.api.views import (
+    CohortRedcapView,
+    CohortSummaryView,
+    PatientExportViewSet,
+    PatientProgressViewSet,
+    SessionViewSet,
+    TrialViewSet,
+)
 
 router = DefaultRouter()
 router.register("clinics", ClinicViewSet)
@@ -43,6 +50,9 @@ urlpatterns = [
         PatientProgressViewSet.as_view({"get": "retrieve"}),
         name="patient-progress",
     ),
+    path("api/v1/cohort/redcap/", CohortRedcapView.as_view(), name="cohort-redcap"),
+    path("api/v1/patients/<int:pk>/fhir/", PatientExportViewSet.as_view({"get": "fhir"}), name="patient-fhir"),
+    path("api/v1/patients/<int:pk>/report.pdf", PatientExportViewSet.as_view({"get": "report"}), name="patient-report"),
     path("api/v1/", include(router.urls)),
     path("api/schema/", SpectacularAPIView.as_view(), name="schema"),
     path("api/docs/", SpectacularSwaggerView.as_view(url_name="schema"), name="api-docs"),

@@ -7,10 +7,13 @@ only what this module exports:
 - :func:`run_cohort` - a cohort folder to Table I and the progress trends;
 - :func:`load_bundle`, :func:`estimate_kinematics`, :func:`build_result`, :func:`measure` - the steps of ``run_trial``;
 - :func:`validate_bundle`, :func:`extract_bundle`, :func:`extract_upload` (with :class:`UploadLimits`),
-  :func:`refuse_unnamed`, :func:`member_kind`, :func:`read_cohort` - checking what a clinic uploads;
+  :func:`refuse_unnamed`, :func:`member_kind`, :func:`read_cohort`, :func:`read_time_series` - checking and
+  reading what a clinic uploads;
 - :func:`parse_calibration`, :func:`parse_pose_regions` - the machine profile's files and fields;
 - :class:`TrialSummary`, :func:`table_one`, :func:`cohort_trends`, :func:`patient_weeks` - the summaries;
-- :func:`limb_symmetry_index`, :func:`minimal_detectable_change` - return-to-sport criteria;
+- :func:`limb_symmetry_index`, :func:`minimal_detectable_change`,
+  :func:`percent_symmetry` - return-to-sport criteria and eq. 4's symmetry;
+- :func:`trial_channels`, :func:`write_c3d` - a trial as C3D;
 - :class:`Machine`, :class:`TrialSpec`, :class:`TrialData`, :class:`InputError`, :data:`METHODS`.
 
 The package's folders follow the method: ``io/`` reads what clinics send, the numeric steps
@@ -41,15 +44,20 @@ from .io import (
     refuse_unnamed,
     validate_bundle,
 )
+from .io.c3d import AnalogChannel, C3DLayout, trial_channels, write_c3d
+from .io.tables import read_time_series
 from .machine import Machine
 from .methods import METHODS
 from .pipeline import estimate_kinematics, run_trial
+from .repetitions import percent_symmetry
 from .result import build_result, measure
 from .summary import TREND_LOAD_BW, TrialSummary, cohort_trends, patient_weeks, same_load, table_one
 
 __all__ = [
     "METHODS",
     "TREND_LOAD_BW",
+    "AnalogChannel",
+    "C3DLayout",
     "DetectableChange",
     "InputError",
     "Machine",
@@ -70,11 +78,15 @@ __all__ = [
     "parse_calibration",
     "parse_pose_regions",
     "patient_weeks",
+    "percent_symmetry",
     "read_cohort",
+    "read_time_series",
     "refuse_unnamed",
     "run_cohort",
     "run_trial",
     "same_load",
     "table_one",
+    "trial_channels",
     "validate_bundle",
+    "write_c3d",
 ]

@@ -132,6 +132,18 @@ def knee_angles(data: TrialData) -> np.ndarray | None:
     return np.where(np.sign(cross) == reference, interior, 360.0 - interior)
 
 
+def trajectories(times: np.ndarray, joints: dict[str, np.ndarray]) -> dict[str, list]:
+    """Each joint's triangulated point at every frame, rounded to 0.1 mm, ``None`` where it is missing.
+
+    The result document's ``geometry.trajectories``: what the C3D export writes as points.
+    """
+    block: dict[str, list] = {"time_s": np.round(np.asarray(times, dtype=float), 4).tolist()}
+    for name, points in joints.items():
+        finite = np.all(np.isfinite(points), axis=1)
+        block[name] = [p if ok else None for p, ok in zip(np.round(points, 4).tolist(), finite, strict=True)]
+    return block
+
+
 def point_cloud(points: np.ndarray, limit: int = 400) -> list[list[float]]:
     """At most ``limit`` finite points, evenly taken, rounded to 0.1 mm (for the result document)."""
     finite = points[np.all(np.isfinite(points), axis=1)]

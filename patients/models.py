@@ -282,11 +282,13 @@ class AuditEvent(models.Model):
 
     @classmethod
     def record(cls, user, patient: Patient, action: str, what: str) -> None:
-        cls.objects.create(
-            user=user if user and user.is_authenticated else None,
-            clinic_id=patient.clinic_id,
-            patient=patient,
-            patient_code=patient.code,
-            action=action,
-            what=what[:200],
+        cls.record_many(user, [patient], action, what)
+
+    @classmethod
+    def record_many(cls, user, patients, action: str, what: str) -> None:
+        """One event per patient, in one query (a cohort export touches every patient's data)."""
+        who = user if user and user.is_authenticated else None
+        cls.objects.bulk_create(
+            cls(user=who, clinic_id=p.clinic_id, patient=p, patient_code=p.code, action=action, what=what[:200])
+            for p in patients
         )

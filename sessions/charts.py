@@ -42,8 +42,50 @@ def _interval_bars(marker: go.Scatter, intervals: list, values: list) -> None:
     }
 
 
-def progress_figure(weeks: list[dict], trend: dict, key: str, title: str) -> go.Figure:
-    """Normalised weekly values, estimated and measured, with their least-squares lines and r^2 in the legend."""
+#: Each normalised progress key and the raw block it divides (``patient_weeks``' entries hold both).
+RAW_BLOCKS = {"reps_normalized": "reps", "peak_force_normalized": "peak_force_n"}
+
+
+def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc95: float) -> None:
+    """Shade first week's estimate +- MDC95 (a change inside is noise) and ring the weeks beyond it.
+
+    The MDC95 is in the metric's own unit; the chart's scale is the patient's best week, so the
+    band's half-width is MDC95 over that best (raw / normalised of any week).
+    """
+    raw_key = RAW_BLOCKS[key]
+    known = [w for w in weeks if w[raw_key]["estimated"] is not None and w[key]["estimated"]]
+    if not known:
+        return
+    best = known[0][raw_key]["estimated"] / known[0][key]["estimated"]
+    first = known[0]
+    centre, half = first[key]["estimated"], mdc95 / best
+    figure.add_hrect(
+        y0=centre - half,
+        y1=centre + half,
+        fillcolor=COLOURS["estimated"],
+        opacity=0.1,
+        line_width=0,
+        annotation_text=f"week {first['week']} +- MDC95 ({mdc95:.3g}): noise",
+        annotation_position="top left",
+    )
+    beyond = [w for w in known[1:] if abs(w[raw_key]["estimated"] - first[raw_key]["estimated"]) > mdc95]
+    figure.add_trace(
+        go.Scatter(
+            x=[w["week"] for w in beyond],
+            y=[w[key]["estimated"] for w in beyond],
+            mode="markers",
+            name="change beyond the MDC95",
+            marker={"symbol": "circle-open", "size": 17, "color": "#0b6e99", "line": {"width": 2}},
+        )
+    )
+
+
+def progress_figure(weeks: list[dict], trend: dict, key: str, title: str, *, mdc95: float | None = None) -> go.Figure:
+    """Normalised weekly values, estimated and measured, with their least-squares lines and r^2 in the legend.
+
+    With the clinic's ``mdc95`` for the metric (its own unit), the estimate's changes from the first
+    week that stay within it are drawn as a band of noise and larger ones are ringed.
+    """
     figure = go.Figure()
     x = [w["week"] for w in weeks]
     for side in ("estimated", "measured"):
@@ -64,6 +106,8 @@ def progress_figure(weeks: list[dict], trend: dict, key: str, title: str) -> go.
                     name=f"{side} trend: {line['increase_pct']:+.1f} pp, r² {r2}",
                 )
             )
+    if mdc95 is not None:
+        _detectable_change_band(figure, weeks, key, mdc95)
     return _layout(figure, title, "fraction of the patient's best")
 
 

@@ -129,6 +129,10 @@ def _dated(criteria: dict | None, sessions) -> dict | None:
     return criteria
 
 
+def _mdc(change: DetectableChange | None) -> float | None:
+    return change.mdc95 if change else None
+
+
 @login_required
 def patient_detail(request, pk: int):
     patient = get_object_or_404(Patient.objects.for_user(request.user).select_related("clinic"), pk=pk)
@@ -154,8 +158,18 @@ def patient_detail(request, pk: int):
         "leg": progress["leg"],
         "threshold": threshold,
         "charts": {
-            "chart-reps": to_json(progress_figure(weeks, trend, "reps_normalized", "Repetitions, normalised")),
-            "chart-force": to_json(progress_figure(weeks, trend, "peak_force_normalized", "Peak force, normalised")),
+            "chart-reps": to_json(
+                progress_figure(weeks, trend, "reps_normalized", "Repetitions, normalised", mdc95=_mdc(changes["reps"]))
+            ),
+            "chart-force": to_json(
+                progress_figure(
+                    weeks,
+                    trend,
+                    "peak_force_normalized",
+                    "Peak force, normalised",
+                    mdc95=_mdc(changes["peak_force_n"]),
+                )
+            ),
             "chart-symmetry": to_json(symmetry_figure(weeks, threshold)),
         },
     }

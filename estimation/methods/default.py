@@ -16,7 +16,15 @@ from ..displacement import merge_rail_fits, rail_displacement
 from ..force import machine_force
 from ..geometry import undistort_points
 from ..io import TrialData
-from ..kinematics import MIN_FRAMES, TrackEstimate, joint_pixels, point_cloud, stereo_frames, too_few_frames
+from ..kinematics import (
+    MIN_FRAMES,
+    TrackEstimate,
+    joint_pixels,
+    point_cloud,
+    stereo_frames,
+    too_few_frames,
+    trajectories,
+)
 from ..machine import Machine
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
@@ -45,7 +53,7 @@ class DefaultMethod(Method):
         """
         cameras = data.cameras
         joints = ("hip_left", "hip_right") if data.trial.joint == "hip_mid" else (data.trial.joint,)
-        fits, best = [], 0
+        fits, fitted, best = [], [], 0
         for joint in joints:
             pixels, conf = joint_pixels(data, joint)
             count = stereo_frames(pixels, conf)
@@ -53,6 +61,7 @@ class DefaultMethod(Method):
             if count >= MIN_FRAMES:
                 normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
                 fits.append(rail_displacement(cameras, normalised, conf))
+                fitted.append(joint)
         if not fits:
             raise too_few_frames(data, best)
         position, information = merge_rail_fits(fits)
@@ -63,6 +72,7 @@ class DefaultMethod(Method):
         geometry = {
             "points_m": point_cloud(fits[0].points),
             "line": {"origin_m": fits[0].origin.round(4).tolist(), "direction": fits[0].direction.round(6).tolist()},
+            "trajectories": trajectories(times, {j: f.points for j, f in zip(fitted, fits, strict=True)}),
         }
         return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry)
 

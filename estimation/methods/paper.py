@@ -19,6 +19,7 @@ from ..kinematics import (
     point_cloud,
     reprojection_rmse,
     require_stereo_frames,
+    trajectories,
     usable_views,
 )
 from ..machine import Machine
@@ -53,6 +54,7 @@ class PaperMethod(Method):
         geometry = {
             "points_m": point_cloud(world),
             "plane": {"centre_m": centre.round(4).tolist(), "normal": normal.round(6).tolist()},
+            "trajectories": trajectories(data.keypoints.times, {data.trial.joint: world}),
         }
         rms = reprojection_rmse(data.cameras, world, pixels, usable_views(pixels, conf))
         return TrackEstimate(track, np.isfinite(displacement), rms, geometry)

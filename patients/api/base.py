@@ -42,13 +42,14 @@ class ClinicScopedViewSet(viewsets.GenericViewSet):
 def exception_handler(exc, context):
     """DRF's handler; a 409 for a database constraint that two racing clients met past ``clean()``.
 
-    Errors are JSON even where the client asked for CSV (``?format=csv``): a CSV file of an
-    error would be read as data.
+    Errors are JSON even where the client asked for CSV (``?format=csv``), a PDF or a C3D file:
+    a file of an error would be read as data.
     """
     if isinstance(exc, IntegrityError):
         exc = Conflict()
     request = context.get("request")
-    if request is not None and getattr(request, "accepted_media_type", "").startswith("text/csv"):
+    media = getattr(request, "accepted_media_type", None) or "" if request is not None else ""
+    if media and not media.startswith(("application/json", "text/html")):
         request.accepted_renderer, request.accepted_media_type = JSONRenderer(), "application/json"
     return drf_exception_handler(exc, context)
 

@@ -1,11 +1,11 @@
-"""CSV for the exports (``?format=csv``): a list of flat rows, one per line."""
+"""The exports' renderers: CSV rows (``?format=csv``), FHIR JSON and files the views made (PDF, C3D, zip)."""
 
 from __future__ import annotations
 
 import csv
 import io
 
-from rest_framework.renderers import BaseRenderer
+from rest_framework.renderers import BaseRenderer, JSONRenderer
 
 
 class CSVRenderer(BaseRenderer):
@@ -58,3 +58,41 @@ def cohort_rows(document: dict) -> list[dict]:
                 for k in ("slope_per_week", "intercept", "r2", "increase_pct")
             ]
     return rows
+
+
+class FileRenderer(BaseRenderer):
+    """A file the view made (bytes), passed through; errors are JSON (``exception_handler``)."""
+
+    charset = None
+    render_style = "binary"
+
+    def render(self, data, accepted_media_type=None, renderer_context=None) -> bytes:
+        return data
+
+
+class PDFRenderer(FileRenderer):
+    media_type = "application/pdf"
+    format = "pdf"
+
+
+class C3DRenderer(FileRenderer):
+    # C3D has no registered media type; the biomechanics tools read it by its extension.
+    media_type = "application/octet-stream"
+    format = "c3d"
+
+
+class CSVFileRenderer(FileRenderer):
+    media_type = "text/csv"
+    format = "csv"
+
+
+class ZipRenderer(FileRenderer):
+    media_type = "application/zip"
+    format = "zip"
+
+
+class FHIRRenderer(JSONRenderer):
+    """FHIR's own JSON media type (a client asking for ``application/json`` gets the same body)."""
+
+    media_type = "application/fhir+json"
+    format = "fhir"

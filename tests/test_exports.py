@@ -1,0 +1,283 @@
+"""Exports (FHIR, C3D, REDCap, the PDF report): each read back with its format's own library, scoped and audited."""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import io
+import zipfile
+
+import ezc3d
+import numpy as np
+import pytest
+from django.test import Client
+from fhir.resources.R4B.bundle import Bundle
+from numpy.testing import assert_allclose
+from pypdf import PdfReader
+
+from estimation import AnalogChannel, read_time_series, write_c3d
+from patients.models import AuditEvent
+from sessions.bundles import import_path
+from sessions.charts import progress_figure
+from sessions.models import Session, Trial
+from sessions.tasks import process_trial
+
+
+def _process(session: Session, bundle, machine) -> Trial:
+    trial = import_path(session, bundle, machine=machine)
+    trial.queue()
+    process_trial(trial.pk)
+    trial.refresh_from_db()
+    assert trial.status == Trial.DONE, trial.error
+    return trial
+
+
+@pytest.fixture()
+def two_weeks(clinic_world, small_cohort) -> dict[str, Trial]:
+    """P01's first two weeks with both legs at 50 % body weight, processed by the worker's task (left1, right2...)."""
+    weeks = [
+        w for w in sorted((small_cohort / "P01").iterdir()) if (w / "left_50").is_dir() and (w / "right_50").is_dir()
+    ]
+    trials = {}
+    for number, folder in enumerate(weeks[:2], start=1):
+        session = clinic_world["session_a"] if number == 1 else None
+        if session is None:
+            session = Session.objects.create(patient=clinic_world["patient_a"], date=datetime.date(2026, 1, 12), week=2)
+        for leg in ("left", "right"):
+            trials[f"{leg}{number}"] = _process(session, folder / f"{leg}_50", clinic_world["machine_a"])
+    return trials
+
+
+def _exports(clinic_world, trials) -> list[str]:
+    patient, trial = clinic_world["patient_a"], trials["left1"]
+    return [
+        f"/api/v1/patients/{patient.pk}/fhir/",
+        f"/api/v1/patients/{patient.pk}/report.pdf",
+        f"/api/v1/trials/{trial.pk}/c3d/",
+    ]
+
+
+def test_it_answers_404_to_another_clinic_and_401_to_nobody(clinic_world, two_weeks) -> None:
+    outsider, anonymous = clinic_world["client"](clinic_world["outsider"]), clinic_world["client"]()
+    for url in _exports(clinic_world, two_weeks):
+        assert outsider.get(url).status_code == 404, url
+        assert anonymous.get(url).status_code in (401, 403), url
+    records = outsider.get("/api/v1/cohort/redcap/?file=records").content.decode()
+    assert "P01" not in records  # the outsider's export holds only their own clinic
+    assert outsider.get(f"/api/v1/cohort/redcap/?clinic={clinic_world['clinic_a'].pk}").status_code == 404
+
+
+def test_it_audits_every_export(clinic_world, two_weeks) -> None:
+    colleague = clinic_world["client"](clinic_world["colleague"])
+    for url in [*_exports(clinic_world, two_weeks), "/api/v1/cohort/redcap/"]:
+        assert colleague.get(url).status_code == 200, url
+    events = AuditEvent.objects.filter(action=AuditEvent.EXPORT, patient=clinic_world["patient_a"])
+    assert sorted(events.values_list("what", flat=True)) == [
+        f"C3D of trial {two_weeks['left1'].pk}",
+        "FHIR bundle",
+        "PDF report",
+        "REDCap export",
+    ]
+
+
+def test_it_exports_a_fhir_bundle_that_fhir_resources_reads_back(clinic_world, two_weeks) -> None:
+    response = clinic_world["client"](clinic_world["owner"]).get(
+        f"/api/v1/patients/{clinic_world['patient_a'].pk}/fhir/"
+    )
+    assert response.status_code == 200
+    assert response["Content-Type"].startswith("application/fhir+json")
+    bundle = Bundle.model_validate_json(response.content)
+    assert bundle.type == "collection"
+    patient = bundle.entry[0].resource
+    assert patient.__resource_type__ == "Patient"
+    assert [i.value for i in patient.identifier] == ["P01"] and patient.name is None  # pseudonymous: the code only
+    observations = [e.resource for e in bundle.entry[1:]]
+    assert all(o.subject.reference == bundle.entry[0].fullUrl for o in observations)
+    # 4 trials x 3 metrics x (estimated, measured), and 2 sessions x symmetry x (estimated, measured)
+    assert len(observations) == 4 * 3 * 2 + 2 * 2
+    assert {o.valueQuantity.code for o in observations} == {"{repetitions}", "N", "m", "%"}
+
+
+def test_its_fhir_observations_carry_the_runs_values_dates_and_methods(clinic_world, two_weeks) -> None:
+    url = f"/api/v1/patients/{clinic_world['patient_a'].pk}/fhir/"
+    response = clinic_world["client"](clinic_world["owner"]).get(url)
+    observations = [e.resource for e in Bundle.model_validate_json(response.content).entry[1:]]
+    run = two_weeks["left1"].current_run
+    by_key = {o.identifier[0].value: o for o in observations}
+    peak = by_key[f"trial-{two_weeks['left1'].pk}-peak-force-estimated"]
+    assert (peak.valueQuantity.code, peak.valueQuantity.system) == ("N", "http://unitsofmeasure.org")
+    assert float(peak.valueQuantity.value) == pytest.approx(run.peak_force_estimated_n, abs=1e-9)
+    assert peak.method.text.startswith("camera estimate")
+    assert str(peak.effectiveDateTime) == "2026-01-05"
+    assert peak.bodySite.coding[0].code == "32153003"  # SNOMED CT left lower limb
+    reps = by_key[f"trial-{two_weeks['left1'].pk}-repetitions-measured"]
+    assert reps.valueQuantity.value == run.reps_measured and reps.method.text.startswith("instrumented measure")
+
+
+def test_the_c3d_writer_resamples_a_known_motion_exactly() -> None:
+    """Linear motion and linear sensor ramps: linear resampling is exact, up to C3D's float32 storage.
+
+    float32 keeps 24 bits, so 2,000 mm is stored to about 1e-4 mm and 500 N to about 3e-5 N.
+    """
+    rng = np.random.default_rng(5)
+    times = np.cumsum(rng.uniform(0.1, 0.15, 60))  # an irregular camera near 8 Hz
+    hip = np.stack([0.3 * times, 1.0 + 0.1 * times, 2.0 - 0.05 * times], axis=1)
+    hip[10] = np.nan
+    force_t = np.arange(times[0] - 1, times[-1] + 1, 1 / 192)
+    path = "/tmp/aclpress-test-known-motion.c3d"
+    layout = write_c3d(
+        path,
+        point_times=times,
+        points={"hip_left": hip},
+        analogs=[AnalogChannel("FORCE_PLATE", "N", force_t, 400.0 + 10.0 * force_t, "plate")],
+    )
+    c3d = ezc3d.c3d(path)
+    parameters = c3d["parameters"]
+    assert layout.point_rate_hz == 8.0 and parameters["POINT"]["RATE"]["value"][0] == 8.0
+    assert parameters["ANALOG"]["RATE"]["value"][0] == 192.0  # 24 x 8 Hz, the first multiple at or above 192 Hz
+    assert parameters["POINT"]["UNITS"]["value"] == ["mm"] and parameters["ANALOG"]["UNITS"]["value"] == ["N"]
+    grid = times[0] + np.arange(layout.frames) / 8.0
+    points = c3d["data"]["points"][:3, 0, :].T
+    gap = (grid > times[9]) & (grid < times[11])
+    assert np.all(np.isnan(points[gap])) and not np.any(np.isnan(points[~gap]))
+    expected = np.stack([0.3 * grid, 1.0 + 0.1 * grid, 2.0 - 0.05 * grid], axis=1) * 1000.0
+    assert_allclose(points[~gap], expected[~gap], atol=1e-3)
+    analog_grid = times[0] + np.arange(layout.frames * 24) / 192.0
+    assert_allclose(c3d["data"]["analogs"][0, 0], 400.0 + 10.0 * analog_grid, atol=1e-3)
+
+
+def test_it_exports_a_trial_as_c3d_with_its_sensors(clinic_world, two_weeks, small_cohort) -> None:
+    trial = two_weeks["left1"]
+    response = clinic_world["client"](clinic_world["owner"]).get(f"/api/v1/trials/{trial.pk}/c3d/")
+    assert response.status_code == 200 and response["Content-Disposition"].endswith('.c3d"')
+    path = "/tmp/aclpress-test-trial.c3d"
+    with open(path, "wb") as handle:
+        handle.write(response.content)
+    c3d = ezc3d.c3d(path)
+    parameters = c3d["parameters"]
+    assert parameters["POINT"]["LABELS"]["value"] == ["hip_left", "hip_right"]
+    labels = parameters["ANALOG"]["LABELS"]["value"]
+    assert labels == ["DISP_CAMERA", "FORCE_CAMERA", "DISP_ENCODER", "FORCE_PLATE"]
+    assert parameters["ANALOG"]["UNITS"]["value"] == ["m", "N", "m", "N"]
+    # The plate channel is the trial's own force_plate.csv on the analog grid (synth's clocks agree).
+    force_t, force = read_time_series(
+        (small_cohort / "P01" / "week01" / "left_50" / "force_plate.csv").read_bytes(),
+        file="force_plate.csv",
+        value_column="force_n",
+    )
+    start = parameters["ACLPRESS"]["START_TIME_S"]["value"][0]
+    rate = parameters["ANALOG"]["RATE"]["value"][0]
+    channel = c3d["data"]["analogs"][0, labels.index("FORCE_PLATE")]
+    grid = start + np.arange(channel.size) / rate
+    assert_allclose(channel, np.interp(grid, force_t, force), atol=1e-3)  # float32 storage of ~1 kN
+    # The points are the run's triangulated hips (to 0.1 mm rounding plus resampling between frames).
+    hips = c3d["data"]["points"][:3, 0, :].T / 1000.0
+    frames = trial.current_run.result["geometry"]["trajectories"]["hip_left"]
+    missing = sum(p is None for p in frames) / len(frames)
+    assert np.isfinite(hips).all(axis=1).mean() >= 1 - 2 * missing - 0.02  # a missing frame blanks its two gaps
+    stored = np.array([p for p in frames if p], dtype=float)
+    assert_allclose(np.nanmedian(hips, axis=0), np.median(stored, axis=0), atol=0.02)
+
+
+def test_a_trial_without_results_has_no_c3d(clinic_world, trial_bundle) -> None:
+    trial = import_path(clinic_world["session_a"], trial_bundle, machine=clinic_world["machine_a"])
+    response = clinic_world["client"](clinic_world["owner"]).get(f"/api/v1/trials/{trial.pk}/c3d/")
+    assert response.status_code == 409 and response["Content-Type"] == "application/json"
+
+
+def _redcap(client, query: str = "") -> tuple[list[dict], list[dict]]:
+    response = client.get(f"/api/v1/cohort/redcap/{query}")
+    assert response.status_code == 200 and response["Content-Type"] == "application/zip"
+    archive = zipfile.ZipFile(io.BytesIO(response.content))
+    records = list(csv.DictReader(io.StringIO(archive.read("aclpress_redcap_records.csv").decode())))
+    dictionary = list(csv.DictReader(io.StringIO(archive.read("aclpress_redcap_dictionary.csv").decode())))
+    return records, dictionary
+
+
+def _obeys(rule: dict, value: str) -> None:
+    """A value REDCap's import accepts for this dictionary row (its validation type, limits and choices)."""
+    kind = rule["Text Validation Type OR Show Slider Number"]
+    if kind == "integer":
+        assert str(int(value)) == value, value
+    elif kind == "number":
+        low, high = rule["Text Validation Min"], rule["Text Validation Max"]
+        assert float(low or "-inf") <= float(value) <= float(high or "inf"), (rule["Variable / Field Name"], value)
+    elif kind == "date_ymd":
+        datetime.date.fromisoformat(value)
+    elif rule["Field Type"] == "dropdown":
+        choices = rule["Choices, Calculations, OR Slider Labels"].split("|")
+        assert value in [c.split(",")[0].strip() for c in choices], value
+
+
+def test_it_exports_redcap_records_that_obey_their_data_dictionary(clinic_world, two_weeks) -> None:
+    """No REDCap library works offline, so the import's own rules are checked: the dictionary's
+    fields and validations, record id first, and unique event names."""
+    records, dictionary = _redcap(clinic_world["client"](clinic_world["owner"]))
+    fields = {row["Variable / Field Name"]: row for row in dictionary}
+    assert dictionary[0]["Variable / Field Name"] == "record_id"
+    assert all(name == name.lower() and name.replace("_", "").isalnum() for name in fields)
+    assert list(records[0])[:2] == ["record_id", "redcap_event_name"]
+    assert set(records[0]) - {"redcap_event_name"} == set(fields)
+    assert [(r["record_id"], r["redcap_event_name"]) for r in records] == [
+        ("P01", "week_1_arm_1"),
+        ("P01", "week_2_arm_1"),
+    ]
+    for record in records:
+        for name, value in record.items():
+            if name != "redcap_event_name" and value != "":
+                _obeys(fields[name], value)
+    week1 = records[0]
+    run = two_weeks["right1"].current_run
+    assert int(week1["reps_est_r50"]) == run.reps_estimated and int(week1["reps_meas_r50"]) == run.reps_measured
+    assert float(week1["peak_est_r50"]) == pytest.approx(run.peak_force_estimated_n, rel=1e-12)
+    left = two_weeks["left1"].current_run
+    expected = 100 * min(left.reps_measured, run.reps_measured) / max(left.reps_measured, run.reps_measured)
+    assert float(week1["sym_meas_50"]) == pytest.approx(expected, abs=0.005)  # written to 0.01 %
+
+
+def test_it_serves_either_redcap_file_alone(clinic_world, two_weeks) -> None:
+    client = clinic_world["client"](clinic_world["owner"])
+    dictionary = client.get("/api/v1/cohort/redcap/?file=dictionary")
+    assert dictionary.status_code == 200 and dictionary["Content-Type"].startswith("text/csv")
+    assert dictionary.content.decode().startswith('"Variable / Field Name"') or dictionary.content.startswith(
+        b"Variable"
+    )
+    assert client.get("/api/v1/cohort/redcap/?file=everything").status_code == 400
+
+
+def test_it_makes_a_vector_pdf_report_with_the_criteria_and_sessions(clinic_world, two_weeks) -> None:
+    patient = clinic_world["patient_a"]
+    response = clinic_world["client"](clinic_world["owner"]).get(f"/api/v1/patients/{patient.pk}/report.pdf")
+    assert response.status_code == 200 and response["Content-Type"] == "application/pdf"
+    reader = PdfReader(io.BytesIO(response.content))
+    text = " ".join(page.extract_text() for page in reader.pages)
+    for expected in ("patient P01", "Clinic A", "Return-to-sport criteria", "LSI", "MDC95", "2026-01-12", "Sessions"):
+        assert expected in text, expected
+    assert "Repetitions, normalised" in text and "Peak force, normalised" in text
+    assert all(not page.images for page in reader.pages)  # the charts are drawn, not pasted as pictures
+
+
+def test_the_patient_and_trial_pages_link_the_exports(clinic_world, two_weeks) -> None:
+    client = Client()
+    client.force_login(clinic_world["owner"])
+    patient, trial = clinic_world["patient_a"], two_weeks["left1"]
+    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    assert f"/api/v1/patients/{patient.pk}/report.pdf" in page and f"/api/v1/patients/{patient.pk}/fhir/" in page
+    assert f"/api/v1/trials/{trial.pk}/c3d/" in client.get(f"/trials/{trial.pk}/").content.decode()
+    assert "/api/v1/cohort/redcap/" in client.get("/cohort/").content.decode()
+
+
+def _week(week: int, reps: float, best: float) -> dict:
+    value = {"estimated": reps, "measured": None}
+    normalised = {"estimated": reps / best, "measured": None}
+    return {"week": week, "reps": value, "reps_normalized": normalised}
+
+
+def test_the_chart_draws_changes_within_the_mdc_as_noise_and_rings_the_others() -> None:
+    weeks = [_week(1, 10, 20), _week(2, 11, 20), _week(3, 14, 20), _week(4, 20, 20)]
+    figure = progress_figure(weeks, {}, "reps_normalized", "Repetitions", mdc95=2.0)
+    band = figure.layout.shapes[0]
+    assert (band.y0, band.y1) == pytest.approx((0.5 - 0.1, 0.5 + 0.1))  # week 1's 10 of 20 +- 2 of 20
+    ringed = next(t for t in figure.data if t.name == "change beyond the MDC95")
+    assert list(ringed.x) == [3, 4]  # +1 is noise; +4 and +10 are beyond 2
+    assert not progress_figure(weeks, {}, "reps_normalized", "Repetitions").layout.shapes
