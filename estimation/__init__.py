@@ -14,6 +14,8 @@ only what this module exports:
 - :func:`limb_symmetry_index`, :func:`minimal_detectable_change`,
   :func:`percent_symmetry` - return-to-sport criteria and eq. 4's symmetry;
 - :func:`trial_channels`, :func:`write_c3d` - a trial as C3D;
+- :func:`calibrate_machine` (:class:`CalibrationTrial`, :class:`MachineFit`), :func:`with_fit`,
+  :func:`fitted_fields` - a machine calibrated from a clinic's instrumented trials;
 - :class:`Machine`, :class:`TrialSpec`, :class:`TrialData`, :class:`InputError`, :data:`METHODS`.
 
 The package's folders follow the method: ``io/`` reads what clinics send, the numeric steps
@@ -47,6 +49,7 @@ from .io import (
 from .io.c3d import AnalogChannel, C3DLayout, trial_channels, write_c3d
 from .io.tables import read_time_series
 from .machine import Machine
+from .machine_fit import FITTED_FIELDS, CalibrationTrial, MachineFit, calibrate_machine, fitted_fields, with_fit
 from .methods import METHODS
 from .pipeline import estimate_kinematics, run_trial
 from .repetitions import percent_symmetry
@@ -54,22 +57,27 @@ from .result import build_result, measure
 from .summary import TREND_LOAD_BW, TrialSummary, cohort_trends, patient_weeks, same_load, table_one
 
 __all__ = [
+    "FITTED_FIELDS",
     "METHODS",
     "TREND_LOAD_BW",
     "AnalogChannel",
     "C3DLayout",
+    "CalibrationTrial",
     "DetectableChange",
     "InputError",
     "Machine",
+    "MachineFit",
     "TrialData",
     "TrialSpec",
     "TrialSummary",
     "UploadLimits",
     "build_result",
+    "calibrate_machine",
     "cohort_trends",
     "estimate_kinematics",
     "extract_bundle",
     "extract_upload",
+    "fitted_fields",
     "limb_symmetry_index",
     "load_bundle",
     "measure",
@@ -88,5 +96,6 @@ __all__ = [
     "table_one",
     "trial_channels",
     "validate_bundle",
+    "with_fit",
     "write_c3d",
 ]

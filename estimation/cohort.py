@@ -7,7 +7,7 @@ so: each patient's trials use parameters fitted on the sensors of all *other* pa
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +17,7 @@ from .errors import InputError
 from .io import CohortBundle, TrialData, load_bundle, read_cohort
 from .kinematics import Kinematics
 from .machine import Machine
+from .machine_fit import FITTED_FIELDS, instrumented, with_fit
 from .methods import get_method
 from .pipeline import estimate_kinematics
 from .result import Measured, build_result, measure
@@ -44,22 +45,9 @@ class CohortTrial:
 
     def instrumented(self) -> Instrumented | None:
         """This trial's track beside its encoder and plate, when it has both and both masses."""
-        measured, t = self.measured, self.data.trial if self.data else None
-        if self.kinematics is None or measured is None or measured.force_n is None or measured.displacement_m is None:
+        if self.kinematics is None:
             return None
-        if t.patient_mass_kg is None or t.weight_mass_kg is None or measured.peak_force_n is None:
-            return None
-        return Instrumented(
-            self.patient,
-            t.machine,
-            self.kinematics.track,
-            measured.displacement_m,
-            measured.force_n,
-            measured.peak_force_n,
-            t.patient_mass_kg,
-            t.weight_mass_kg,
-            t.align_clocks,
-        )
+        return instrumented(self.patient, self.data, self.kinematics, self.measured)
 
 
 def _estimate(trial: CohortTrial, method: str) -> None:
@@ -71,31 +59,12 @@ def _estimate(trial: CohortTrial, method: str) -> None:
         trial.error = str(exc)
 
 
-_FITTED = (
-    "friction_n",
-    "viscous_ns_per_m",
-    "moving_mass_fraction",
-    "track_lag_s",
-    "track_gain",
-    "peak_model",
-    "peak_interval_log",
-)
-
-
-def _with_fit(machine: Machine, fitted: Machine | None) -> Machine:
-    """The trial's own machine with the calibration fitted on the other patients."""
-    if fitted is None:
-        return machine
-    return replace(machine, **{k: getattr(fitted, k) for k in _FITTED})
-
-
 def _fit_document(fitted: dict[str, Machine]) -> dict[str, Any] | None:
     if not fitted:
         return None
-    keys = _FITTED
     return {
         "mode": "leave-one-patient-out",
-        "patients": {p: {k: getattr(m, k) for k in keys} for p, m in sorted(fitted.items())},
+        "patients": {p: {k: getattr(m, k) for k in FITTED_FIELDS} for p, m in sorted(fitted.items())},
     }
 
 
@@ -115,7 +84,7 @@ def estimate_cohort(
     for trial in trials:
         if trial.kinematics is not None:
             trial.fitted = fitted.get(trial.patient)
-            machine = _with_fit(trial.data.trial.machine, trial.fitted)
+            machine = with_fit(trial.data.trial.machine, trial.fitted)
             trial.result = build_result(trial.data, trial.kinematics, machine=machine, measured=trial.measured)
     return patients, trials
 

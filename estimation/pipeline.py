@@ -12,6 +12,7 @@ from .io import TrialData, load_bundle
 from .io.trial_json import Region
 from .kinematics import Kinematics, knee_angles, trial_window
 from .machine import Machine
+from .machine_fit import with_fit
 from .methods import get_method
 from .result import build_result
 
@@ -58,6 +59,7 @@ def run_trial(
     pose_regions: dict[str, Region] | None = None,
     overlay_dir: Path | None = None,
     progress: Callable[[float], None] | None = None,
+    fit: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Estimate one trial bundle and score it where it has sensors: the worker's entry point.
 
@@ -77,6 +79,10 @@ def run_trial(
         Where pose estimation writes a few frames with the skeleton drawn (video bundles).
     progress : callable, optional
         Called with the fraction of video frames through pose estimation (video bundles).
+    fit : dict, optional
+        A machine calibration's fitted fields for this trial's patient (:func:`calibrate_machine`,
+        :meth:`MachineFit.machine_for`), set over the machine after trial.json's block, as the
+        cohort command does.
 
     Returns
     -------
@@ -97,4 +103,5 @@ def run_trial(
         overlay_dir=overlay_dir,
         progress=progress,
     )
-    return build_result(data, estimate_kinematics(data, method=method))
+    machine = with_fit(data.trial.machine, fit) if fit is not None else None
+    return build_result(data, estimate_kinematics(data, method=method), machine=machine)

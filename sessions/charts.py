@@ -235,3 +235,31 @@ def _framed(points: np.ndarray) -> tuple[list[list[float]], int]:
     margin = max(0.05, 0.15 * float(np.max(high - low)))
     ranges = [[float(a - margin), float(b + margin)] for a, b in zip(low, high, strict=True)]
     return ranges, int(np.sum(~inside))
+
+
+def fit_figure(fit) -> go.Figure:
+    """A machine fit's held-out trials: estimated against measured peak force, entered and fitted parameters."""
+    figure = go.Figure()
+    rows = [r for r in fit.held_out if r["peak_measured_n"] is not None]
+    for key, name, colour in (
+        ("peak_entered_n", "entered", COLOURS["measured"]),
+        ("peak_fitted_n", "fitted", COLOURS["estimated"]),
+    ):
+        shown = [r for r in rows if r[key] is not None]
+        figure.add_trace(
+            go.Scatter(
+                x=[r["peak_measured_n"] for r in shown],
+                y=[r[key] for r in shown],
+                mode="markers",
+                name=f"{name} parameters",
+                marker={"color": colour, "size": 7},
+                text=[f"trial {r['trial']}" for r in shown],
+            )
+        )
+    if rows:
+        span = [min(r["peak_measured_n"] for r in rows), max(r["peak_measured_n"] for r in rows)]
+        figure.add_trace(
+            go.Scatter(x=span, y=span, mode="lines", name="estimate = plate", line={"dash": "dot", "color": "#333"})
+        )
+    title = f"Fit v{fit.version}: peak force of each held-out trial"
+    return _layout(figure, title, "estimated peak force (N)", "force plate's peak force (N)")

@@ -20,9 +20,11 @@ from django.db.models import Q
 from django.utils import timezone
 from kombu.exceptions import OperationalError
 
+from patients.models import Machine, MachineFit
+
 from .models import Trial
 from .scratch import clean_scratch
-from .tasks import process_trial
+from .tasks import fit_machine, process_trial
 
 log = logging.getLogger(__name__)
 NEW_UPLOAD_PRIORITY = 0
@@ -40,6 +42,30 @@ def enqueue(trial: Trial, *, reprocess: bool = False, by_person: bool = True) ->
         return False
     transaction.on_commit(lambda: dispatch(trial.pk, priority))
     return True
+
+
+def reprocess_machine(machine: Machine) -> int:
+    """Queue every trial of the machine again, at the re-run priority; returns how many (running ones wait)."""
+    trials = Trial.objects.filter(machine=machine, session__patient__archived_at=None).exclude(status=Trial.UPLOADED)
+    return sum(enqueue(trial, reprocess=True) for trial in trials)
+
+
+def enqueue_fit(machine: Machine, user) -> MachineFit | None:
+    """Queue a new version of the machine's fit; ``None`` while another is queued or running."""
+    if MachineFit.pending(machine) is not None:
+        return None
+    fit = MachineFit.start(machine, user)
+    transaction.on_commit(lambda: _send_fit(fit.pk))
+    return fit
+
+
+def _send_fit(fit_id: int) -> None:
+    try:
+        fit_machine.apply_async((fit_id,), priority=REPROCESS_PRIORITY, retry=True, retry_policy=_RETRY_POLICY)
+    except (OperationalError, OSError) as exc:
+        MachineFit.objects.filter(pk=fit_id, status=MachineFit.QUEUED).update(
+            status=MachineFit.FAILED, error=f"the broker did not take the fit ({exc}); please try again"
+        )
 
 
 def dispatch(trial_id: int, priority: int) -> bool:

@@ -28,6 +28,7 @@ from django.utils import timezone
 
 import estimation
 from estimation import InputError
+from patients.models import MachineFit
 
 from .bundles import machine_calibration, materialize, store_overlays
 from .models import EstimationRun, Trial
@@ -109,7 +110,7 @@ def process_trial(trial_id: int, method: str = "default") -> str:
         trial.refresh_from_db()
     else:
         return "skipped"
-    trial = Trial.objects.select_related("machine").get(pk=trial_id)
+    trial = Trial.objects.select_related("machine__adopted_fit", "session").get(pk=trial_id)
     trial.close_open_runs()
     run = EstimationRun.objects.create(
         trial=trial,
@@ -131,6 +132,8 @@ def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report
             with machine_calibration(trial.machine) as calibration:
                 machine = trial.machine.as_estimation_machine() if trial.machine else None
                 regions = (trial.machine.pose_regions or None) if trial.machine else None
+                # The adopted fit, never fitted on this patient's own instrumented trials.
+                fit, fields = trial.machine.fit_for(trial.session.patient_id) if trial.machine else (None, None)
                 result = estimation.run_trial(
                     bundle,
                     method=method,
@@ -140,7 +143,9 @@ def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report
                     overlay_dir=overlays,
                     # Pose estimation is most of a video trial's time: it moves the bar from 0.2 to 0.9.
                     progress=lambda fraction: report(0.2 + 0.7 * fraction),
+                    fit=fields if method == "default" else None,
                 )
+                run.machine_fit = fit if method == "default" else None
                 run.parameters = {"machine": result["machine"], "pose_regions": regions}
             store_overlays(trial, sorted(overlays.glob("*.png")))
     except InputError as exc:
@@ -188,3 +193,47 @@ def _calibration_used(trial: Trial) -> tuple[str, str]:
 
 def _fail(trial: Trial, run: EstimationRun, message: str, worker: str) -> str:
     return _finish(trial, run, worker, EstimationRun.FAILED, message)
+
+
+def _calibration_trial(trial: Trial, entered: estimation.Machine) -> estimation.CalibrationTrial:
+    """One instrumented trial estimated with the machine's entered parameters (what a fit starts from)."""
+    with scratch_dir("fit") as tmp, machine_calibration(trial.machine) as calibration:
+        data = estimation.load_bundle(
+            materialize(trial, Path(tmp)),
+            machine=entered,
+            calibration=calibration,
+            pose_regions=trial.machine.pose_regions or None,
+        )
+        kinematics = estimation.estimate_kinematics(data, method="default")
+        measured = estimation.measure(kinematics, data)
+    return estimation.CalibrationTrial(str(trial.pk), str(trial.session.patient_id), data, kinematics, measured)
+
+
+@shared_task(time_limit=settings.ACLPRESS_TASK_TIME_LIMIT_S * 10)
+def fit_machine(fit_id: int) -> str:
+    """Fit a machine from its clinic's instrumented trials (:func:`estimation.calibrate_machine`) and store it.
+
+    A trial whose files no longer read is left out and named in the fit's log; an internal
+    error fails the fit with its traceback in the log, and the machine keeps its adopted fit.
+    """
+    if not MachineFit.objects.filter(pk=fit_id, status=MachineFit.QUEUED).update(status=MachineFit.RUNNING):
+        return "skipped"
+    fit = MachineFit.objects.select_related("machine").get(pk=fit_id)
+    entered = fit.machine.as_estimation_machine()
+    trials = Trial.objects.instrumented().filter(machine=fit.machine, session__patient__archived_at=None)
+    samples, notes = [], []
+    try:
+        for trial in trials.select_related("session", "machine").order_by("pk"):
+            try:
+                samples.append(_calibration_trial(trial, entered))
+            except InputError as exc:
+                notes.append(f"trial {trial.pk} left out: {exc}")
+        fit.record(estimation.calibrate_machine(samples), trial_ids=[int(s.key) for s in samples], log="\n".join(notes))
+    except Exception:
+        log.exception("machine fit %s failed", fit_id)
+        message = "an internal error stopped the fit; the log is kept for support"
+        MachineFit.objects.filter(pk=fit_id).update(
+            status=MachineFit.FAILED, error=message, log=traceback.format_exc(), finished_at=timezone.now()
+        )
+        return "failed"
+    return "done"

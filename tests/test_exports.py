@@ -254,6 +254,11 @@ def test_it_makes_a_vector_pdf_report_with_the_criteria_and_sessions(clinic_worl
     for expected in ("patient P01", "Clinic A", "Return-to-sport criteria", "LSI", "MDC95", "2026-01-12", "Sessions"):
         assert expected in text, expected
     assert "Repetitions, normalised" in text and "Peak force, normalised" in text
+    for trial in (two_weeks["left1"], two_weeks["left2"]):  # the charted (involved) leg's numbers, as the table rounds
+        run = trial.current_run
+        assert f"{run.peak_force_estimated_n:.0f}" in text and f"{run.peak_force_measured_n:.0f}" in text
+    left, right = two_weeks["left2"].current_run, two_weeks["right2"].current_run
+    assert f"LSI {100 * left.reps_estimated / right.reps_estimated:.1f} % in week 2" in text
     assert all(not page.images for page in reader.pages)  # the charts are drawn, not pasted as pictures
 
 

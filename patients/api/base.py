@@ -48,8 +48,10 @@ def exception_handler(exc, context):
     if isinstance(exc, IntegrityError):
         exc = Conflict()
     request = context.get("request")
-    media = getattr(request, "accepted_media_type", None) or "" if request is not None else ""
-    if media and not media.startswith(("application/json", "text/html")):
+    # No media type yet: negotiation itself failed (an unknown ?format=), and DRF would fall back to
+    # the view's first renderer, a file renderer for the exports.
+    media = getattr(request, "accepted_media_type", None) or ""
+    if request is not None and not media.startswith(("application/json", "text/html")):
         request.accepted_renderer, request.accepted_media_type = JSONRenderer(), "application/json"
     return drf_exception_handler(exc, context)
 

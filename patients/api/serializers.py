@@ -6,7 +6,7 @@ from django.core.exceptions import ValidationError as DjangoValidationError
 from rest_framework import serializers
 
 from patients.api.base import ClinicScopedModelSerializer, ScopedRelatedField
-from patients.models import Clinic, Machine, Membership, Patient, admin_clinic_ids
+from patients.models import Clinic, Machine, MachineFit, Membership, Patient, admin_clinic_ids
 
 
 class ClinicSerializer(ClinicScopedModelSerializer):
@@ -28,9 +28,38 @@ class MachineSerializer(ClinicScopedModelSerializer):
 
     class Meta:
         model = Machine
-        fields = ["id", "clinic", "name", *Machine.PARAMETERS, "calibration_sha256", "pose_regions"]
-        read_only_fields = ["calibration_sha256"]
+        fields = ["id", "clinic", "name", *Machine.PARAMETERS, "calibration_sha256", "pose_regions", "adopted_fit"]
+        read_only_fields = ["calibration_sha256", "adopted_fit"]
         validators = []  # (clinic, name) is checked by Machine.clean(), after the clinic default
+
+
+class MachineFitSerializer(serializers.ModelSerializer):
+    """One version of a machine's fit: what it was fitted from, its values and uncertainty, and its evidence."""
+
+    created_by = serializers.StringRelatedField()
+
+    class Meta:
+        model = MachineFit
+        fields = [
+            "id",
+            "machine",
+            "version",
+            "status",
+            "error",
+            "created",
+            "created_by",
+            "finished_at",
+            "trial_ids",
+            "entered",
+            "per_patient",
+            "pooled",
+            "standard_error",
+            "held_out",
+            "nrmse_entered",
+            "nrmse_fitted",
+            "adopted",
+        ]
+        read_only_fields = fields
 
 
 class PatientSerializer(ClinicScopedModelSerializer):

@@ -1,8 +1,9 @@
-"""Weekly sessions, their trials, the trials' files and every estimation run."""
+"""Weekly sessions, their trials and the trials' files (the runs are in ``runs``)."""
 
 from __future__ import annotations
 
 from datetime import timedelta
+from typing import TYPE_CHECKING
 
 from django.conf import settings
 from django.core.exceptions import ValidationError
@@ -13,6 +14,9 @@ from django.dispatch import receiver
 from django.utils import timezone
 
 from patients.models import ClinicScopedQuerySet, Machine, Patient, within
+
+if TYPE_CHECKING:
+    from .runs import EstimationRun
 
 #: The programme runs 12 weeks; a year of follow-up is the most any clinic records.
 LAST_WEEK = 52
@@ -53,6 +57,10 @@ class Session(models.Model):
 
 
 class TrialQuerySet(ClinicScopedQuerySet):
+    def instrumented(self) -> TrialQuerySet:
+        """Trials that carry both an encoder log and a force-plate log (what a machine fit learns from)."""
+        return self.filter(files__kind="encoder").filter(files__kind="force_plate").distinct()
+
     def stale(self) -> TrialQuerySet:
         """Running trials whose worker has been silent for ``ACLPRESS_STALE_RUN_S``: it died."""
         cutoff = timezone.now() - timedelta(seconds=settings.ACLPRESS_STALE_RUN_S)
@@ -131,8 +139,9 @@ class Trial(models.Model):
 
     def close_open_runs(self) -> None:
         """Runs left open by a worker that died are failed: the takeover and the sweeper both call this."""
-        EstimationRun.objects.filter(trial=self, status=EstimationRun.RUNNING).update(
-            status=EstimationRun.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
+        run = self.runs.model  # EstimationRun, in .runs
+        self.runs.filter(status=run.RUNNING).update(
+            status=run.FAILED, error="the worker stopped during this run", finished_at=timezone.now()
         )
 
     def beat(self, worker: str, *, progress: float | None = None) -> None:
@@ -214,54 +223,6 @@ class TrialFile(models.Model):
 
     def __str__(self) -> str:
         return self.name
-
-
-class EstimationRun(models.Model):
-    """One attempt to estimate a trial: status, timestamps, error and log in one place."""
-
-    RUNNING, DONE, FAILED = "running", "done", "failed"
-    STATUSES = [(s, s) for s in (RUNNING, DONE, FAILED)]
-
-    trial = models.ForeignKey(Trial, on_delete=models.CASCADE, related_name="runs")
-    pipeline_version = models.CharField(max_length=40)
-    method = models.CharField(max_length=20, default="default")
-    parameters = models.JSONField(default=dict)
-    status = models.CharField(max_length=10, choices=STATUSES, default=RUNNING)
-    started_at = models.DateTimeField(default=timezone.now)
-    finished_at = models.DateTimeField(null=True, blank=True)
-    host = models.CharField(max_length=255, blank=True)
-    attempt = models.PositiveIntegerField(default=1)
-    error = models.TextField(blank=True)
-    log = models.TextField(blank=True)
-    result = models.JSONField(null=True, blank=True)
-    reps_estimated = models.IntegerField(null=True, blank=True)
-    reps_measured = models.IntegerField(null=True, blank=True)
-    peak_force_estimated_n = models.FloatField(null=True, blank=True)
-    peak_force_measured_n = models.FloatField(null=True, blank=True)
-    #: The estimated peak's 95 % interval, where the machine's calibration gives one.
-    peak_force_low_n = models.FloatField(null=True, blank=True)
-    peak_force_high_n = models.FloatField(null=True, blank=True)
-    displacement_nrmse = models.FloatField(null=True, blank=True)
-    force_nrmse = models.FloatField(null=True, blank=True)
-    reps_error = models.FloatField(null=True, blank=True)
-
-    class Meta:
-        ordering = ["-started_at"]
-
-    def __str__(self) -> str:
-        return f"run {self.pk} of trial {self.trial_id} ({self.status})"
-
-    def store_result(self, result: dict) -> None:
-        """Keep the result document and its summary columns (for fast queries)."""
-        self.result = result
-        self.reps_estimated = result["reps"]["estimated"]
-        self.reps_measured = result["reps"]["measured"]
-        self.peak_force_estimated_n = result["peak_force_n"]["estimated"]
-        self.peak_force_measured_n = result["peak_force_n"]["measured"]
-        self.peak_force_low_n, self.peak_force_high_n = result["peak_force_n"].get("interval") or (None, None)
-        self.displacement_nrmse = result["accuracy"]["displacement_nrmse"]
-        self.force_nrmse = result["accuracy"]["force_nrmse"]
-        self.reps_error = result["accuracy"]["reps_error"]
 
 
 class UploadKey(models.Model):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import unicodedata
 from datetime import date
+from typing import TYPE_CHECKING
 
 from django.conf import settings
 from django.core.exceptions import ValidationError
@@ -14,6 +15,9 @@ from django.db import models
 from django.utils import timezone
 
 import estimation
+
+if TYPE_CHECKING:
+    from .fits import MachineFit
 
 
 def no_control_characters(value: str) -> None:
@@ -155,6 +159,10 @@ class Machine(models.Model):
     #: the patient on it and not a bystander.
     pose_regions = models.JSONField(default=dict, blank=True)
     calibration_sha256 = models.CharField(max_length=64, blank=True, editable=False)
+    #: The dynamic-model fit its camera-only (and instrumented) trials are estimated with, if any.
+    adopted_fit = models.ForeignKey(
+        "MachineFit", on_delete=models.SET_NULL, null=True, blank=True, related_name="+", editable=False
+    )
 
     objects = ClinicScopedQuerySet.as_manager()
 
@@ -186,6 +194,11 @@ class Machine(models.Model):
             estimation.parse_calibration(data, name=name)
         except estimation.InputError as exc:
             raise ValidationError(str(exc)) from exc
+
+    def fit_for(self, patient_id: int) -> tuple[MachineFit | None, dict | None]:
+        """The adopted fit and its fields for a trial of this patient (never fitted on the patient's own trials)."""
+        fit = self.adopted_fit
+        return (fit, fit.fields_for(patient_id)) if fit is not None else (None, None)
 
     def set_calibration(self, name: str, data: bytes) -> None:
         """Store a new calibration file (checked by :meth:`check_calibration` first)."""
@@ -256,39 +269,3 @@ class Patient(models.Model):
             raise ValidationError({"surgery_date": "is before the birth year"})
         if self.surgery_date.year < 1950:
             raise ValidationError({"surgery_date": "is before 1950"})
-
-
-class AuditEvent(models.Model):
-    """Who viewed or changed which patient's data, when: readable by the clinic's admins."""
-
-    CLINIC_PATH = "clinic"
-
-    VIEW, CHANGE, DELETE, UPLOAD, EXPORT = "view", "change", "delete", "upload", "export"
-    ACTIONS = [(a, a) for a in (VIEW, CHANGE, DELETE, UPLOAD, EXPORT)]
-
-    at = models.DateTimeField(auto_now_add=True, db_index=True)
-    user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.SET_NULL, null=True, related_name="+")
-    clinic = models.ForeignKey(Clinic, on_delete=models.CASCADE, related_name="audit_events")
-    patient = models.ForeignKey(Patient, on_delete=models.SET_NULL, null=True, blank=True, related_name="+")
-    #: The patient's code at the time (kept when the patient is deleted).
-    patient_code = models.CharField(max_length=40, blank=True)
-    action = models.CharField(max_length=10, choices=ACTIONS)
-    what = models.CharField(max_length=200, help_text="the page or endpoint, e.g. 'progress' or 'trial 12'")
-
-    objects = ClinicScopedQuerySet.as_manager()
-
-    class Meta:
-        ordering = ["-at"]
-
-    @classmethod
-    def record(cls, user, patient: Patient, action: str, what: str) -> None:
-        cls.record_many(user, [patient], action, what)
-
-    @classmethod
-    def record_many(cls, user, patients, action: str, what: str) -> None:
-        """One event per patient, in one query (a cohort export touches every patient's data)."""
-        who = user if user and user.is_authenticated else None
-        cls.objects.bulk_create(
-            cls(user=who, clinic_id=p.clinic_id, patient=p, patient_code=p.code, action=action, what=what[:200])
-            for p in patients
-        )

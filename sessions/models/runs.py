@@ -1,0 +1,60 @@
+"""Every estimation run of a trial: status, timestamps, error, log and result in one row."""
+
+from __future__ import annotations
+
+from django.db import models
+from django.utils import timezone
+
+from .records import Trial
+
+
+class EstimationRun(models.Model):
+    """One attempt to estimate a trial: status, timestamps, error and log in one place."""
+
+    RUNNING, DONE, FAILED = "running", "done", "failed"
+    STATUSES = [(s, s) for s in (RUNNING, DONE, FAILED)]
+
+    trial = models.ForeignKey(Trial, on_delete=models.CASCADE, related_name="runs")
+    pipeline_version = models.CharField(max_length=40)
+    method = models.CharField(max_length=20, default="default")
+    parameters = models.JSONField(default=dict)
+    #: The machine's adopted dynamic-model fit this run used (``None``: the entered parameters).
+    machine_fit = models.ForeignKey(
+        "patients.MachineFit", on_delete=models.SET_NULL, null=True, blank=True, related_name="runs"
+    )
+    status = models.CharField(max_length=10, choices=STATUSES, default=RUNNING)
+    started_at = models.DateTimeField(default=timezone.now)
+    finished_at = models.DateTimeField(null=True, blank=True)
+    host = models.CharField(max_length=255, blank=True)
+    attempt = models.PositiveIntegerField(default=1)
+    error = models.TextField(blank=True)
+    log = models.TextField(blank=True)
+    result = models.JSONField(null=True, blank=True)
+    reps_estimated = models.IntegerField(null=True, blank=True)
+    reps_measured = models.IntegerField(null=True, blank=True)
+    peak_force_estimated_n = models.FloatField(null=True, blank=True)
+    peak_force_measured_n = models.FloatField(null=True, blank=True)
+    #: The estimated peak's 95 % interval, where the machine's calibration gives one.
+    peak_force_low_n = models.FloatField(null=True, blank=True)
+    peak_force_high_n = models.FloatField(null=True, blank=True)
+    displacement_nrmse = models.FloatField(null=True, blank=True)
+    force_nrmse = models.FloatField(null=True, blank=True)
+    reps_error = models.FloatField(null=True, blank=True)
+
+    class Meta:
+        ordering = ["-started_at"]
+
+    def __str__(self) -> str:
+        return f"run {self.pk} of trial {self.trial_id} ({self.status})"
+
+    def store_result(self, result: dict) -> None:
+        """Keep the result document and its summary columns (for fast queries)."""
+        self.result = result
+        self.reps_estimated = result["reps"]["estimated"]
+        self.reps_measured = result["reps"]["measured"]
+        self.peak_force_estimated_n = result["peak_force_n"]["estimated"]
+        self.peak_force_measured_n = result["peak_force_n"]["measured"]
+        self.peak_force_low_n, self.peak_force_high_n = result["peak_force_n"].get("interval") or (None, None)
+        self.displacement_nrmse = result["accuracy"]["displacement_nrmse"]
+        self.force_nrmse = result["accuracy"]["force_nrmse"]
+        self.reps_error = result["accuracy"]["reps_error"]
