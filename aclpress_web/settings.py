@@ -232,6 +232,11 @@ CELERY_TASK_IGNORE_RESULT = True
 CELERY_TASK_ACKS_LATE = True
 CELERY_TASK_REJECT_ON_WORKER_LOST = True
 CELERY_WORKER_PREFETCH_MULTIPLIER = 1
+# Celery's Django fixup closes the database connection before and after every task unless this is
+# set: a new PostgreSQL connection per trial, a fifth of a keypoint trial's time in the worker
+# (``manage.py bench_worker``). Reused for this many tasks; Django's CONN_MAX_AGE and its check of a
+# connection that errored (``close_old_connections`` at each task's start) still apply.
+CELERY_DB_REUSE_MAX = 200
 CELERY_TASK_ALWAYS_EAGER = env_bool("CELERY_TASK_ALWAYS_EAGER", False)
 ACLPRESS_TASK_TIME_LIMIT_S = env_int("ACLPRESS_TASK_TIME_LIMIT_S", 600, minimum=10)
 # A running trial beats every ACLPRESS_HEARTBEAT_S; one silent for ACLPRESS_STALE_RUN_S lost its worker.

@@ -6,16 +6,12 @@ from rest_framework.routers import DefaultRouter
 from patients import views as patient_views
 from patients.api.auth import TokenView
 from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, MembershipViewSet, PatientViewSet
+from sessions import machine_pages
 from sessions import pages as session_pages
 from sessions import views as session_views
-from sessions.api.views import (
-    CohortRedcapView,
-    CohortSummaryView,
-    PatientExportViewSet,
-    PatientProgressViewSet,
-    SessionViewSet,
-    TrialViewSet,
-)
+from sessions.api.exports import CohortRedcapView, PatientExportViewSet
+from sessions.api.machines import MachineFitViewSet
+from sessions.api.views import CohortSummaryView, PatientProgressViewSet, SessionViewSet, TrialViewSet
 
 router = DefaultRouter()
 router.register("clinics", ClinicViewSet)
@@ -31,9 +27,9 @@ urlpatterns = [
     path("patients/<int:pk>/", session_pages.patient_detail, name="page-patient"),
     path("patients/new/", patient_views.patient_edit, name="page-patient-new"),
     path("patients/<int:pk>/edit/", patient_views.patient_edit, name="page-patient-edit"),
-    path("machines/<int:pk>/", patient_views.machine_edit, name="page-machine"),
-    path("machines/<int:pk>/fit/", patient_views.machine_fit, name="page-machine-fit"),
-    path("machines/<int:pk>/reprocess/", patient_views.machine_reprocess, name="page-machine-reprocess"),
+    path("machines/<int:pk>/", machine_pages.machine_edit, name="page-machine"),
+    path("machines/<int:pk>/fit/", machine_pages.machine_fit, name="page-machine-fit"),
+    path("machines/<int:pk>/reprocess/", machine_pages.machine_reprocess, name="page-machine-reprocess"),
     path("patients/<int:patient_pk>/sessions/new/", session_views.session_edit, name="page-session-new"),
     path("patients/<int:patient_pk>/sessions/<int:pk>/", session_views.session_edit, name="page-session-edit"),
     path("trials/<int:pk>/", session_views.trial_detail, name="page-trial"),
@@ -53,6 +49,13 @@ urlpatterns = [
         name="patient-progress",
     ),
     path("api/v1/cohort/redcap/", CohortRedcapView.as_view(), name="cohort-redcap"),
+    path("api/v1/machines/<int:pk>/fit/", MachineFitViewSet.as_view({"post": "fit"}), name="machine-fit"),
+    path("api/v1/machines/<int:pk>/fits/", MachineFitViewSet.as_view({"get": "fits"}), name="machine-fits"),
+    path(
+        "api/v1/machines/<int:pk>/reprocess/",
+        MachineFitViewSet.as_view({"post": "reprocess"}),
+        name="machine-reprocess",
+    ),
     path("api/v1/patients/<int:pk>/fhir/", PatientExportViewSet.as_view({"get": "fhir"}), name="patient-fhir"),
     path("api/v1/patients/<int:pk>/report.pdf", PatientExportViewSet.as_view({"get": "report"}), name="patient-report"),
     path("api/v1/", include(router.urls)),

@@ -1,20 +1,13 @@
-"""Pages that edit the clinic's records: patients and machines (the pages that chart live in ``sessions``)."""
+"""Pages that edit the clinic's records: patients, and the machine form (the machine page, with its fits
+and trials, and the pages that chart live in ``sessions``)."""
 
 from __future__ import annotations
 
 from django import forms
 from django.contrib.auth.decorators import login_required
-from django.core.exceptions import PermissionDenied
-from django.db import transaction
 from django.shortcuts import get_object_or_404, redirect, render
-from django.views.decorators.http import require_POST
 
-import estimation
-from sessions.charts import fit_figure, to_json
-from sessions.dispatch import enqueue_fit, reprocess_machine
-from sessions.models import Trial
-
-from .models import AuditEvent, Clinic, Machine, MachineFit, Patient
+from .models import AuditEvent, Clinic, Machine, Patient
 
 
 class PatientForm(forms.ModelForm):
@@ -54,72 +47,3 @@ def patient_edit(request, pk: int | None = None):
     return render(
         request, "patients/form.html", {"form": form, "title": f"Patient {patient.code}" if patient else "New patient"}
     )
-
-
-def _fit_rows(fit: MachineFit) -> list[dict]:
-    """The pooled fit's scalar values with their jackknife standard errors, for the table."""
-    pooled = fit.pooled or {}
-    return [
-        {"name": name, "value": pooled[name], "se": fit.standard_error.get(name)}
-        for name in estimation.FITTED_FIELDS
-        if isinstance(pooled.get(name), int | float)
-    ]
-
-
-@login_required
-def machine_edit(request, pk: int):
-    machine = get_object_or_404(Machine.objects.for_user(request.user).select_related("adopted_fit"), pk=pk)
-    is_admin = Machine.objects.administered_by(request.user).filter(pk=pk).exists()
-    if request.method == "POST" and not is_admin:
-        raise PermissionDenied("only a clinic admin may change a machine")
-    form = MachineForm(request.POST or None, request.FILES or None, instance=machine)
-    if request.method == "POST" and form.is_valid():
-        saved = form.save(commit=False)
-        upload = form.cleaned_data.get("calibration_upload")
-        if upload:
-            saved.set_calibration(upload.name, upload.read())
-        saved.save()
-        return redirect("page-machine", pk=saved.pk)
-    fits = list(machine.fits.select_related("created_by").order_by("-version")[:20])
-    for fit in fits:
-        fit.rows = _fit_rows(fit)
-    latest = next((f for f in fits if f.status == MachineFit.DONE), None)
-    context = {
-        "form": form,
-        "title": f"Machine {machine.name}",
-        "machine": machine,
-        "is_admin": is_admin,
-        "fits": fits,
-        "pending": next((f for f in fits if f.status in (MachineFit.QUEUED, MachineFit.RUNNING)), None),
-        "instrumented": Trial.objects.instrumented().filter(machine=machine).count(),
-        "chart": to_json(fit_figure(latest)) if latest and latest.held_out else None,
-    }
-    return render(request, "patients/machine.html", context)
-
-
-def _administered_machine(request, pk: int) -> Machine:
-    machine = get_object_or_404(Machine.objects.for_user(request.user), pk=pk)
-    if not Machine.objects.administered_by(request.user).filter(pk=pk).exists():
-        raise PermissionDenied("only a clinic admin may fit or re-process a machine")
-    return machine
-
-
-@login_required
-@require_POST
-def machine_fit(request, pk: int):
-    machine = _administered_machine(request, pk)
-    if enqueue_fit(machine, request.user) is not None:
-        AuditEvent.record_clinic(request.user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk} fit queued")
-    return redirect("page-machine", pk=pk)
-
-
-@login_required
-@require_POST
-def machine_reprocess(request, pk: int):
-    machine = _administered_machine(request, pk)
-    with transaction.atomic():
-        queued = reprocess_machine(machine)
-    AuditEvent.record_clinic(
-        request.user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk}: {queued} trials queued again"
-    )
-    return redirect("page-machine", pk=pk)

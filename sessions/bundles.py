@@ -191,9 +191,31 @@ def import_path(session: Session, path: Path, *, machine: Machine | None = None)
         return store_bundle(session, folder, machine=machine)
 
 
-def materialize(trial: Trial, folder: Path) -> Path:
-    """Lay a stored trial's files out as a bundle folder for the estimation core."""
-    for record in trial.files.exclude(kind="overlay"):
+def bundle_files(trial: Trial) -> list[TrialFile]:
+    """The trial's bundle files (not its overlays): one query, shared by the run's steps."""
+    return list(trial.files.exclude(kind=TrialFile.OVERLAY))
+
+
+def in_place(trial: Trial, files: list[TrialFile]) -> Path | None:
+    """The stored trial's own folder, when it already is its bundle: storage on this disk, every file
+    under its bundle name (``trial_file_path``; storage renames only on a clash). ``None`` otherwise."""
+    root = f"clinic-{trial.session.patient.clinic_id}/trial-{trial.pk}"
+    storage = TrialFile._meta.get_field("file").storage
+    if not files or any(record.file.name != f"{root}/{record.name}" for record in files):
+        return None
+    try:
+        return Path(storage.path(root))
+    except NotImplementedError:  # object storage (S3): no local path
+        return None
+
+
+def materialize(trial: Trial, folder: Path, files: list[TrialFile] | None = None) -> Path:
+    """The stored trial as a bundle folder for the estimation core: read in place where it can be,
+    else its files copied into ``folder``."""
+    files = bundle_files(trial) if files is None else files
+    if (own := in_place(trial, files)) is not None:
+        return own
+    for record in files:
         target = folder / record.name
         target.parent.mkdir(parents=True, exist_ok=True)
         with record.file.open("rb") as src, open(target, "wb") as dst:

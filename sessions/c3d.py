@@ -35,7 +35,7 @@ def trial_c3d(trial: Trial) -> bytes:
     estimation.InputError
         A stored sensor log no longer reads (it names the file).
     """
-    result = trial.current_run.result
+    result = trial.current_run.document()
     times, points, analogs = trial_channels(
         result, encoder=_sensor(trial, "encoder"), force_plate=_sensor(trial, "force_plate")
     )

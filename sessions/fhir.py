@@ -84,6 +84,7 @@ def _method(run, side: str) -> str:
 def _trial_entries(patient_url: str, trial: Trial) -> list[dict]:
     """Repetitions, peak force and displacement range of one trial, estimated and measured."""
     run, date = trial.current_run, trial.session.date.isoformat()
+    document = run.document()
     code, display = LEG_SITES[trial.leg]
     common = {
         "bodySite": {"coding": [{"system": "http://snomed.info/sct", "code": code, "display": display}]},
@@ -92,7 +93,7 @@ def _trial_entries(patient_url: str, trial: Trial) -> list[dict]:
     values = {
         "repetitions": (run.reps_estimated, run.reps_measured),
         "peak-force": (run.peak_force_estimated_n, run.peak_force_measured_n),
-        "displacement-range": (_range(run.result, "estimated_m"), _range(run.result, "measured_m")),
+        "displacement-range": (_range(document, "estimated_m"), _range(document, "measured_m")),
     }
     entries = []
     for metric, pair in values.items():

@@ -23,14 +23,14 @@ from pathlib import Path
 from celery import shared_task
 from celery.exceptions import SoftTimeLimitExceeded
 from django.conf import settings
-from django.db import connection, transaction
+from django.db import close_old_connections, connection, transaction
 from django.utils import timezone
 
 import estimation
 from estimation import InputError
 from patients.models import MachineFit
 
-from .bundles import machine_calibration, materialize, store_overlays
+from .bundles import bundle_files, machine_calibration, materialize, store_overlays
 from .models import EstimationRun, Trial
 from .scratch import process_alive, scratch_dir
 
@@ -97,7 +97,10 @@ def _heartbeat(trial: Trial, worker: str):
     soft_time_limit=settings.ACLPRESS_TASK_TIME_LIMIT_S,
 )
 def process_trial(trial_id: int, method: str = "default") -> str:
-    trial = Trial.objects.filter(pk=trial_id).first()
+    close_old_connections()  # the connection lives across tasks (CELERY_DB_REUSE_MAX): drop it if broken or old
+    # Every round trip to the database counts: on a busy host each waits for the database's turn
+    # on a core. One read of the trial with what the run needs, one claim, one run row.
+    trial = Trial.objects.select_related("machine__adopted_fit", "session__patient").filter(pk=trial_id).first()
     if trial is None:
         return "skipped"
     worker = _worker_id()
@@ -105,13 +108,15 @@ def process_trial(trial_id: int, method: str = "default") -> str:
     # PostgreSQL still commits; the trial then reads "running" under a dead process of this host.
     for _ in range(2):
         _release_if_claimant_died(trial)
+        taken_over = trial.status == Trial.RUNNING
         if trial.claim(worker):
             break
-        trial.refresh_from_db()
+        trial.refresh_from_db(fields=["status", "claimed_by", "heartbeat_at", "attempts"])
     else:
         return "skipped"
-    trial = Trial.objects.select_related("machine__adopted_fit", "session").get(pk=trial_id)
-    trial.close_open_runs()
+    trial.status, trial.claimed_by, trial.attempts = Trial.RUNNING, worker, trial.attempts + 1  # what claim() set
+    if taken_over:
+        trial.close_open_runs()  # a queued trial has none: the sweeper closed them when it re-queued
     run = EstimationRun.objects.create(
         trial=trial,
         pipeline_version=estimation.__version__,
@@ -124,10 +129,13 @@ def process_trial(trial_id: int, method: str = "default") -> str:
 
 
 def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report) -> str:
+    started = time.perf_counter()
     try:
         with scratch_dir("trial") as tmp:
-            bundle = materialize(trial, Path(tmp))
-            trial.report_progress(0.2)
+            files = bundle_files(trial)
+            bundle = materialize(trial, Path(tmp), files)
+            report(0.2)  # the heartbeat thread writes it if the run lasts
+            materialized = time.perf_counter()
             overlays = Path(tmp) / "overlays"
             with machine_calibration(trial.machine) as calibration:
                 machine = trial.machine.as_estimation_machine() if trial.machine else None
@@ -146,7 +154,9 @@ def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report
                     fit=fields if method == "default" else None,
                 )
                 run.machine_fit = fit if method == "default" else None
-                run.parameters = {"machine": result["machine"], "pose_regions": regions}
+                # Where a run's time goes (``manage.py bench_worker`` sums these over a cohort).
+                timings = {"materialize": materialized - started, "estimate": time.perf_counter() - materialized}
+                run.parameters = {"machine": result["machine"], "pose_regions": regions, "timings_s": timings}
             store_overlays(trial, sorted(overlays.glob("*.png")))
     except InputError as exc:
         return _fail(trial, run, str(exc), worker)
@@ -159,10 +169,17 @@ def _estimate(trial: Trial, run: EstimationRun, method: str, worker: str, report
         message = f"an internal error stopped the estimation (run {run.pk}); the log is kept for support"
         return _fail(trial, run, message, worker)
     run.store_result(result)
-    return _finish(trial, run, worker, EstimationRun.DONE)
+    return _finish(trial, run, worker, EstimationRun.DONE, calibration=_calibration_used(trial, files))
 
 
-def _finish(trial: Trial, run: EstimationRun, worker: str, outcome: str, message: str = "") -> str:
+def _finish(
+    trial: Trial,
+    run: EstimationRun,
+    worker: str,
+    outcome: str,
+    message: str = "",
+    calibration: tuple[str, str] = ("", ""),
+) -> str:
     """The run's outcome and the trial's, in one transaction: a process killed in between leaves neither.
 
     Only the worker that holds the trial may finish it; a run taken over as stale while it still
@@ -172,7 +189,7 @@ def _finish(trial: Trial, run: EstimationRun, worker: str, outcome: str, message
     with transaction.atomic():
         run.save()
         if outcome == EstimationRun.DONE:
-            held = trial.succeed(run, worker=worker, calibration=_calibration_used(trial))
+            held = trial.succeed(run, worker=worker, calibration=calibration)
         else:
             held = trial.fail(message, worker=worker)
         if not held:
@@ -183,9 +200,9 @@ def _finish(trial: Trial, run: EstimationRun, worker: str, outcome: str, message
     return "done" if outcome == EstimationRun.DONE else "failed"
 
 
-def _calibration_used(trial: Trial) -> tuple[str, str]:
+def _calibration_used(trial: Trial, files: list) -> tuple[str, str]:
     """Name and sha256 of the calibration the run read: the bundle's own, else the machine's."""
-    own = trial.files.filter(kind="calibration").first()
+    own = next((f for f in files if f.kind == "calibration"), None)
     if own is not None:
         return own.name, own.sha256
     return Path(trial.machine.calibration.name).name, trial.machine.calibration_sha256

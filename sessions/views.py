@@ -28,7 +28,7 @@ def _trial(request, pk: int) -> Trial:
 def trial_detail(request, pk: int):
     trial = _trial(request, pk)
     AuditEvent.record(request.user, trial.session.patient, AuditEvent.VIEW, f"trial page {trial.pk}")
-    result = trial.current_run.result if trial.current_run else None
+    result = trial.current_run.document() if trial.current_run else None
     charts = {}
     if result:
         charts["chart-displacement"] = to_json(

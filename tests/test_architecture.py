@@ -51,7 +51,7 @@ def test_it_finds_the_imports_it_checks() -> None:
     """The import checks below would pass vacuously if ``_imports`` found nothing."""
     assert "estimation" in _imports(ROOT / "sessions" / "tasks.py")
     assert "estimation.io.tables" in _imports(ROOT / "estimation" / "io" / "bundle.py")
-    assert "patients.models" in _imports(ROOT / "sessions" / "models.py")
+    assert "patients.models" in _imports(ROOT / "sessions" / "models" / "records.py")
 
 
 def test_it_keeps_patients_below_sessions() -> None:

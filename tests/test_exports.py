@@ -172,7 +172,7 @@ def test_it_exports_a_trial_as_c3d_with_its_sensors(clinic_world, two_weeks, sma
     assert_allclose(channel, np.interp(grid, force_t, force), atol=1e-3)  # float32 storage of ~1 kN
     # The points are the run's triangulated hips (to 0.1 mm rounding plus resampling between frames).
     hips = c3d["data"]["points"][:3, 0, :].T / 1000.0
-    frames = trial.current_run.result["geometry"]["trajectories"]["hip_left"]
+    frames = trial.current_run.document()["geometry"]["trajectories"]["hip_left"]
     missing = sum(p is None for p in frames) / len(frames)
     assert np.isfinite(hips).all(axis=1).mean() >= 1 - 2 * missing - 0.02  # a missing frame blanks its two gaps
     stored = np.array([p for p in frames if p], dtype=float)

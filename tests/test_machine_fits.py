@@ -69,7 +69,7 @@ def test_it_fits_versions_adopts_on_evidence_and_audits(cohort_clinic) -> None:
     assert cohort_clinic["machine_a"].adopted_fit == fit
     assert _fit(cohort_clinic).version == 2
     listed = cohort_clinic["client"](cohort_clinic["colleague"]).get(f"/api/v1/machines/{fit.machine_id}/fits/")
-    assert [f["version"] for f in listed.json()["results"]] == [2, 1]
+    assert [f["version"] for f in listed.json()] == [2, 1]
     assert AuditEvent.objects.filter(what=f"machine {fit.machine_id} fit queued").count() == 2
     page = Client()
     page.force_login(cohort_clinic["colleague"])
@@ -98,7 +98,7 @@ def _estimates(trials) -> dict[int, tuple]:
     out = {}
     for trial in trials:
         trial.refresh_from_db()
-        result = trial.current_run.result
+        result = trial.current_run.document()
         out[trial.pk] = (
             result["force"]["estimated_n"],
             result["peak_force_n"]["estimated"],

@@ -1,23 +1,20 @@
 from __future__ import annotations
 
-from django.db import transaction
-from drf_spectacular.utils import extend_schema, inline_serializer
-from rest_framework import mixins, serializers, status, viewsets
+from drf_spectacular.utils import extend_schema
+from rest_framework import mixins, serializers, viewsets
 from rest_framework.decorators import action
 from rest_framework.exceptions import PermissionDenied
 from rest_framework.response import Response
 
-from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet, Conflict
+from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.api.filters import AuditEventFilter, MachineFilter, PatientFilter
 from patients.api.serializers import (
     ClinicSerializer,
-    MachineFitSerializer,
     MachineSerializer,
     MembershipSerializer,
     PatientSerializer,
 )
 from patients.models import AuditEvent, Clinic, Machine, Membership, Patient, admin_clinic_ids
-from sessions.dispatch import enqueue_fit, reprocess_machine
 
 
 class ClinicViewSet(mixins.ListModelMixin, mixins.RetrieveModelMixin, mixins.UpdateModelMixin, ClinicScopedViewSet):
@@ -27,9 +24,6 @@ class ClinicViewSet(mixins.ListModelMixin, mixins.RetrieveModelMixin, mixins.Upd
     serializer_class = ClinicSerializer
     http_method_names = ["get", "patch", "head", "options"]
     admin_actions = {"partial_update"}
-
-
-REPROCESSED = inline_serializer("Reprocessed", {"queued": serializers.IntegerField()})
 
 
 class MachineViewSet(
@@ -43,45 +37,13 @@ class MachineViewSet(
     serializer_class = MachineSerializer
     filterset_class = MachineFilter
     http_method_names = ["get", "post", "patch", "head", "options"]
-    admin_actions = {"create", "partial_update", "fit", "reprocess"}
+    admin_actions = {"create", "partial_update"}
 
     def perform_create(self, serializer):
         if serializer.validated_data["clinic"].pk not in admin_clinic_ids(self.request.user):
             raise PermissionDenied("only a clinic admin may add machines")
         machine = serializer.save()
         machine.clinic.adopt_if_first(machine)
-
-    @extend_schema(request=None, responses={202: MachineFitSerializer})
-    @action(detail=True, methods=["post"])
-    def fit(self, request, pk=None):
-        """Queue a new fit of the machine's dynamic model from the clinic's instrumented trials."""
-        machine = self.get_object()
-        fit = enqueue_fit(machine, request.user)
-        if fit is None:
-            raise Conflict("a fit of this machine is already queued or running")
-        AuditEvent.record_clinic(request.user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk} fit queued")
-        return Response(MachineFitSerializer(fit).data, status=status.HTTP_202_ACCEPTED)
-
-    @extend_schema(responses={200: MachineFitSerializer(many=True)})
-    @action(detail=True, methods=["get"])
-    def fits(self, request, pk=None):
-        """Every version of the machine's fit, newest first."""
-        machine = self.get_object()
-        page = self.paginate_queryset(machine.fits.select_related("created_by").order_by("-version"))
-        return self.get_paginated_response(MachineFitSerializer(page, many=True).data)
-
-    @extend_schema(
-        request=None, responses={202: inline_serializer("Reprocessed", {"queued": serializers.IntegerField()})}
-    )
-    @action(detail=True, methods=["post"])
-    def reprocess(self, request, pk=None):
-        """Queue every trial of the machine again (behind new uploads), to use its adopted fit."""
-        machine = self.get_object()
-        with transaction.atomic():
-            queued = reprocess_machine(machine)
-        what = f"machine {machine.pk}: {queued} trials queued again"
-        AuditEvent.record_clinic(request.user, machine.clinic_id, AuditEvent.CHANGE, what)
-        return Response({"queued": queued}, status=status.HTTP_202_ACCEPTED)
 
 
 class PatientViewSet(ClinicScopedModelViewSet):

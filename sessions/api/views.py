@@ -1,13 +1,9 @@
 from __future__ import annotations
 
-import io
-import zipfile
-
-from django.http import HttpResponse
 from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework import mixins, status
 from rest_framework.decorators import action
-from rest_framework.exceptions import NotFound, ValidationError
+from rest_framework.exceptions import ValidationError
 from rest_framework.parsers import MultiPartParser
 from rest_framework.renderers import BrowsableAPIRenderer, JSONRenderer
 from rest_framework.response import Response
@@ -15,34 +11,16 @@ from rest_framework.views import APIView
 
 from estimation import InputError
 from patients.api.base import AuditedMixin, ClinicScopedModelViewSet, ClinicScopedViewSet, Conflict
-from patients.models import AuditEvent, Patient, clinic_ids
+from patients.models import AuditEvent, Patient
+from sessions.api.exports import attachment, requested_clinics
 from sessions.api.filters import SessionFilter, TrialFilter
-from sessions.api.renderers import (
-    C3DRenderer,
-    CSVFileRenderer,
-    CSVRenderer,
-    FHIRRenderer,
-    PDFRenderer,
-    ZipRenderer,
-    cohort_rows,
-    progress_rows,
-)
+from sessions.api.renderers import C3DRenderer, CSVRenderer, cohort_rows, progress_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.c3d import trial_c3d
 from sessions.dispatch import enqueue
-from sessions.fhir import patient_bundle
 from sessions.models import Session, Trial, UploadKey
 from sessions.progress import cached_cohort_summary, parse_load, patient_progress
-from sessions.redcap import redcap_export
-from sessions.report import progress_report
-
-
-def attachment(body: bytes | str, filename: str, content_type: str) -> HttpResponse:
-    """A download saved under ``filename`` (the views' renderers only negotiate it and render errors)."""
-    response = HttpResponse(body, content_type=content_type)
-    response["Content-Disposition"] = f'attachment; filename="{filename}"'
-    return response
 
 
 class PatientProgressViewSet(ClinicScopedViewSet):
@@ -67,32 +45,6 @@ class PatientProgressViewSet(ClinicScopedViewSet):
         csv_export = request.accepted_renderer.format == "csv"
         self.audit(patient, AuditEvent.EXPORT if csv_export else AuditEvent.VIEW, "progress")
         return Response(progress_rows(document) if csv_export else document)
-
-
-class PatientExportViewSet(ClinicScopedViewSet):
-    """A patient's data leaving the clinic: ``/patients/{id}/fhir/`` and ``/patients/{id}/report.pdf``."""
-
-    queryset = Patient.objects.select_related("clinic")
-    patient_path = ""
-
-    @extend_schema(responses={(200, "application/fhir+json"): dict, (200, "application/json"): dict})
-    def fhir(self, request, pk=None):
-        """An HL7 FHIR R4 ``collection`` Bundle: the Patient (code only) and an Observation per trial metric."""
-        patient = self.get_object()
-        self.audit(patient, AuditEvent.EXPORT, "FHIR bundle")
-        return Response(patient_bundle(patient))
-
-    @extend_schema(responses={(200, "application/pdf"): bytes})
-    def report(self, request, pk=None):
-        """The progress report for the surgeon, as PDF."""
-        patient = self.get_object()
-        self.audit(patient, AuditEvent.EXPORT, "PDF report")
-        return attachment(progress_report(patient), f"aclpress-{patient.code}-report.pdf", PDFRenderer.media_type)
-
-    def get_renderers(self):
-        if self.action == "report":
-            return [PDFRenderer()]
-        return [FHIRRenderer(), JSONRenderer()]
 
 
 class SessionViewSet(ClinicScopedModelViewSet):
@@ -196,7 +148,7 @@ class TrialViewSet(
                 status=status.HTTP_409_CONFLICT,
             )
         self.audit(trial, AuditEvent.VIEW, f"results of trial {trial.pk}")
-        return Response(trial.current_run.result)
+        return Response(trial.current_run.document())
 
     @extend_schema(responses={(200, "application/octet-stream"): bytes})
     @action(detail=True, methods=["get"], renderer_classes=[C3DRenderer])
@@ -211,48 +163,6 @@ class TrialViewSet(
             raise Conflict(str(exc)) from exc
         self.audit(trial, AuditEvent.EXPORT, f"C3D of trial {trial.pk}")
         return attachment(body, f"aclpress-trial-{trial.pk}.c3d", C3DRenderer.media_type)
-
-
-def requested_clinics(request) -> list[int]:
-    """The caller's clinics, or the one ``?clinic=`` names (another clinic's id is a 404)."""
-    ids = clinic_ids(request.user)
-    wanted = request.query_params.get("clinic")
-    if wanted is not None:
-        if not wanted.isdigit() or int(wanted) not in ids:
-            raise NotFound("no such clinic")
-        ids = [int(wanted)]
-    return ids
-
-
-class CohortRedcapView(APIView):
-    """REDCap's longitudinal import of the caller's clinics (``?clinic=`` for one): records and data dictionary.
-
-    A zip of both CSVs by default; ``?file=records`` or ``?file=dictionary`` for one of them.
-    """
-
-    renderer_classes = [ZipRenderer, CSVFileRenderer]
-    FILES = ("records", "dictionary")
-
-    @extend_schema(
-        parameters=[OpenApiParameter("clinic", int), OpenApiParameter("file", str, enum=list(FILES))],
-        responses={(200, "application/zip"): bytes, (200, "text/csv"): bytes},
-    )
-    def get(self, request):
-        ids = requested_clinics(request)
-        wanted = request.query_params.get("file")
-        if wanted is not None and wanted not in self.FILES:
-            raise ValidationError({"file": "must be records or dictionary"})
-        records, dictionary = redcap_export(ids)
-        patients = Patient.objects.filter(clinic__in=ids, archived_at=None).only("pk", "clinic_id", "code")
-        AuditEvent.record_many(request.user, patients, AuditEvent.EXPORT, "REDCap export")
-        if wanted is not None:
-            body = records if wanted == "records" else dictionary
-            return attachment(body, f"aclpress_redcap_{wanted}.csv", "text/csv; charset=utf-8")
-        buffer = io.BytesIO()
-        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-            archive.writestr("aclpress_redcap_records.csv", records)
-            archive.writestr("aclpress_redcap_dictionary.csv", dictionary)
-        return attachment(buffer.getvalue(), "aclpress_redcap.zip", ZipRenderer.media_type)
 
 
 class CohortSummaryView(APIView):

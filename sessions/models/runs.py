@@ -2,14 +2,27 @@
 
 from __future__ import annotations
 
+import json
+import zlib
+
 from django.db import models
 from django.utils import timezone
 
 from .records import Trial
 
+#: The result document's bulky blocks, stored apart (``EstimationRun.series``): the time series and
+#: the 3-D points are 85 % of a document's 66 kB, and only the trial page and the exports read them.
+SERIES_BLOCKS = ("displacement", "force", "geometry")
+
 
 class EstimationRun(models.Model):
-    """One attempt to estimate a trial: status, timestamps, error and log in one place."""
+    """One attempt to estimate a trial: status, timestamps, error and log in one place.
+
+    The result document is kept in two parts: ``result``, everything but :data:`SERIES_BLOCKS`
+    (a few kB, what lists and summaries read), and ``series``, those blocks as zlib-compressed
+    JSON (about a third of their size). :meth:`document` puts the two together again; runs
+    stored before the split hold their whole document in ``result``.
+    """
 
     RUNNING, DONE, FAILED = "running", "done", "failed"
     STATUSES = [(s, s) for s in (RUNNING, DONE, FAILED)]
@@ -30,6 +43,7 @@ class EstimationRun(models.Model):
     error = models.TextField(blank=True)
     log = models.TextField(blank=True)
     result = models.JSONField(null=True, blank=True)
+    series = models.BinaryField(null=True, blank=True, editable=False)
     reps_estimated = models.IntegerField(null=True, blank=True)
     reps_measured = models.IntegerField(null=True, blank=True)
     peak_force_estimated_n = models.FloatField(null=True, blank=True)
@@ -48,8 +62,10 @@ class EstimationRun(models.Model):
         return f"run {self.pk} of trial {self.trial_id} ({self.status})"
 
     def store_result(self, result: dict) -> None:
-        """Keep the result document and its summary columns (for fast queries)."""
-        self.result = result
+        """Keep the result document (:data:`SERIES_BLOCKS` compressed apart) and its summary columns."""
+        self.result = {k: v for k, v in result.items() if k not in SERIES_BLOCKS}
+        blocks = {k: result[k] for k in SERIES_BLOCKS if k in result}
+        self.series = zlib.compress(json.dumps(blocks, separators=(",", ":")).encode(), 1)
         self.reps_estimated = result["reps"]["estimated"]
         self.reps_measured = result["reps"]["measured"]
         self.peak_force_estimated_n = result["peak_force_n"]["estimated"]
@@ -58,3 +74,9 @@ class EstimationRun(models.Model):
         self.displacement_nrmse = result["accuracy"]["displacement_nrmse"]
         self.force_nrmse = result["accuracy"]["force_nrmse"]
         self.reps_error = result["accuracy"]["reps_error"]
+
+    def document(self) -> dict | None:
+        """The whole result document of the contract (``GET /trials/{id}/results/``)."""
+        if self.result is None or not self.series:
+            return self.result
+        return self.result | json.loads(zlib.decompress(bytes(self.series)))
