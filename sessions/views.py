@@ -19,9 +19,8 @@ from .models import LAST_WEEK, Session, Trial, TrialFile
 
 
 def _trial(request, pk: int) -> Trial:
-    return get_object_or_404(
-        Trial.objects.for_user(request.user).select_related("session__patient__clinic", "current_run"), pk=pk
-    )
+    related = ("session__patient__clinic", "current_run", "machine", "machine_fit")
+    return get_object_or_404(Trial.objects.for_user(request.user).select_related(*related), pk=pk)
 
 
 @login_required

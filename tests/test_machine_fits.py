@@ -131,7 +131,7 @@ def test_reprocessed_trials_use_their_patients_fit_and_never_their_own_sensors(c
     own = list(Trial.objects.filter(session__patient=p01))
     _process_all(own)
     run = own[0].current_run
-    assert run.machine_fit == first
+    assert run.machine_fit == first and own[0].machine_fit == first  # the trial records the version it used
     assert run.result["machine"]["friction_n"] == first.per_patient[str(p01.pk)]["friction_n"]
     before = _estimates(own)
     for trial in own:

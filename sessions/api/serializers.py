@@ -31,6 +31,7 @@ TRIAL_FIELDS = [
     "modified",
     "processed_at",
     "calibration_name",
+    "machine_fit",
 ]
 
 

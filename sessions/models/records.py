@@ -87,6 +87,10 @@ class Trial(models.Model):
     processed_at = models.DateTimeField(null=True, blank=True)
     calibration_name = models.CharField(max_length=255, blank=True, help_text="the calibration the last run used")
     calibration_sha256 = models.CharField(max_length=64, blank=True)
+    #: The machine's dynamic-model fit the last run used (``None``: the parameters as entered).
+    machine_fit = models.ForeignKey(
+        "patients.MachineFit", on_delete=models.SET_NULL, null=True, blank=True, related_name="+"
+    )
     #: The last successful run: a re-run replaces it only when it succeeds.
     current_run = models.ForeignKey("EstimationRun", on_delete=models.SET_NULL, null=True, blank=True, related_name="+")
     #: The outbox: queued at ``queued_at``, its message handed to the broker at ``dispatched_at``
@@ -172,6 +176,7 @@ class Trial(models.Model):
                 modified=now,
                 calibration_name=calibration[0],
                 calibration_sha256=calibration[1],
+                machine_fit_id=run.machine_fit_id,
             )
             == 1
         )

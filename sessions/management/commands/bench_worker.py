@@ -25,9 +25,11 @@ from django.core.management import call_command
 from django.core.management.base import BaseCommand, CommandError
 from django.db import connection, transaction
 
-from patients.models import Clinic
-from sessions.dispatch import enqueue
+from estimation import run_cohort
+from patients.models import Clinic, MachineFit
+from sessions.dispatch import enqueue, enqueue_fit, reprocess_machine
 from sessions.models import EstimationRun, Trial
+from sessions.progress import cohort_summary
 from synth import CohortSpec, generate_cohort
 
 ROOT = Path(settings.BASE_DIR)
@@ -46,6 +48,14 @@ def _start_worker(concurrency: int, log: Path) -> subprocess.Popen:
     return process
 
 
+def _wait_for(done, timeout_s: float = 1800.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() > deadline:
+            raise CommandError(f"the worker did not finish within {timeout_s:.0f} s")
+        time.sleep(0.2)
+
+
 def _wait_ready(process: subprocess.Popen, log: Path) -> None:
     """Wait for the worker's "ready." line (logged at info level once it consumes)."""
     deadline = time.monotonic() + 120
@@ -62,21 +72,27 @@ class Command(BaseCommand):
         parser.add_argument("--tests", type=int, default=505, help="trials in the cohort (505: the paper's)")
         parser.add_argument("--concurrency", type=int, default=2)
         parser.add_argument("--seed", type=int, default=2018)
+        parser.add_argument("--family", choices=["tuning", "held_out"], default="tuning")
+        parser.add_argument(
+            "--fit",
+            action="store_true",
+            help="then fit the machine, re-process with it, and compare the cohort summary with the command line's",
+        )
 
-    def handle(self, tests, concurrency, seed, **options):
+    def handle(self, tests, concurrency, seed, family, fit, **options):
         if connection.vendor == "sqlite":
             self.stderr.write("note: SQLite serialises writers; set DATABASE_URL to PostgreSQL for the real figure")
         with tempfile.TemporaryDirectory(prefix="aclpress-bench-worker-") as tmp:
             folder = Path(tmp) / "cohort"
-            generate_cohort(folder, seed=seed, spec=CohortSpec(target_tests=tests))
+            generate_cohort(folder, seed=seed, spec=CohortSpec(target_tests=tests), family=family)
             name = f"bench-worker-{os.getpid()}"
             clinic = Clinic.objects.create(name=name)
             try:
-                self._bench(clinic, folder, Path(tmp) / "worker.log", concurrency)
+                self._bench(clinic, folder, Path(tmp) / "worker.log", concurrency, fit)
             finally:
                 clinic.delete()
 
-    def _bench(self, clinic: Clinic, folder: Path, log: Path, concurrency: int) -> None:
+    def _bench(self, clinic: Clinic, folder: Path, log: Path, concurrency: int, fit: bool) -> None:
         started = time.perf_counter()
         call_command("import_cohort", clinic.name, str(folder), "--no-queue", stdout=open(os.devnull, "w"))
         trials = list(Trial.objects.filter(session__patient__clinic=clinic))
@@ -91,13 +107,42 @@ class Command(BaseCommand):
                     enqueue(trial)
             # Polled by clinic, not by a list of ids: a 500-id query every tick would load the database itself.
             ours = Trial.objects.filter(session__patient__clinic=clinic)
-            while ours.filter(status__in=[Trial.QUEUED, Trial.RUNNING]).exists():
-                time.sleep(0.2)
+            _wait_for(lambda: not ours.filter(status__in=[Trial.QUEUED, Trial.RUNNING]).exists())
             elapsed = time.perf_counter() - t0
+            self._report(trials, elapsed, concurrency)
+            if fit:
+                self._fit_and_compare(clinic, folder, ours)
         finally:
             os.killpg(worker.pid, signal.SIGTERM)
             worker.wait(timeout=60)
-        self._report(trials, elapsed, concurrency)
+
+    def _fit_and_compare(self, clinic: Clinic, folder: Path, ours) -> None:
+        """Issue 13's check: the platform with its adopted fit against ``python -m estimation cohort``."""
+        entered = cohort_summary([clinic.pk])
+        clinic.refresh_from_db()
+        machine = clinic.machine_for()
+        with transaction.atomic():
+            version = enqueue_fit(machine, None)
+        started = time.perf_counter()
+        _wait_for(lambda: MachineFit.objects.get(pk=version.pk).status in (MachineFit.DONE, MachineFit.FAILED))
+        version.refresh_from_db()
+        self.stdout.write(
+            f"fit v{version.version}: {version.status} in {time.perf_counter() - started:.1f} s, "
+            f"held-out force NRMSE {version.nrmse_entered:.4f} entered, {version.nrmse_fitted:.4f} fitted, "
+            f"adopted: {version.adopted}"
+        )
+        with transaction.atomic():
+            reprocess_machine(machine)
+        _wait_for(lambda: not ours.filter(status__in=[Trial.QUEUED, Trial.RUNNING]).exists())
+        fitted, command_line = cohort_summary([clinic.pk]), run_cohort(folder)
+        self.stdout.write(f"{'':34}{'entered':>9}{'fitted':>9}{'command line':>14}")
+        for key in command_line["table1"]:
+            row = (entered["table1"][key], fitted["table1"][key], command_line["table1"][key])
+            self.stdout.write(f"{key:34}" + "".join(f"{v:>9.2f}" if v is not None else f"{'-':>9}" for v in row))
+        for key in ("reps_normalized", "peak_force_normalized"):
+            for side in ("estimated", "measured"):
+                row = [doc["trends"][key][side]["increase_pct"] for doc in (entered, fitted, command_line)]
+                self.stdout.write(f"{key + ' ' + side + ' (pp)':34}" + "".join(f"{v:>9.2f}" for v in row))
 
     def _report(self, trials: list[Trial], elapsed: float, concurrency: int) -> None:
         runs = EstimationRun.objects.filter(trial__in=trials, status=EstimationRun.DONE)
