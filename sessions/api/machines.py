@@ -22,6 +22,7 @@ class MachineFitViewSet(ClinicScopedViewSet):
     """
 
     queryset = Machine.objects.all()
+    serializer_class = MachineFitSerializer  # what OPTIONS describes
     admin_actions = {"fit", "reprocess"}
 
     @extend_schema(request=None, responses={202: MachineFitSerializer})
