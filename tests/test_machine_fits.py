@@ -71,6 +71,7 @@ def test_it_fits_versions_adopts_on_evidence_and_audits(cohort_clinic) -> None:
     listed = cohort_clinic["client"](cohort_clinic["colleague"]).get(f"/api/v1/machines/{fit.machine_id}/fits/")
     assert [f["version"] for f in listed.json()] == [2, 1]
     assert AuditEvent.objects.filter(what=f"machine {fit.machine_id} fit queued").count() == 2
+    assert AuditEvent.objects.filter(what=f"machine {fit.machine_id} fit v1 adopted").exists()
     page = Client()
     page.force_login(cohort_clinic["colleague"])
     html = page.get(f"/machines/{fit.machine_id}/").content.decode()

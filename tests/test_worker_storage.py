@@ -15,7 +15,9 @@ from sessions.tasks import process_trial
 
 
 @pytest.fixture()
-def stored_trial(clinic_world, trial_bundle) -> Trial:
+def stored_trial(clinic_world, trial_bundle, settings, tmp_path) -> Trial:
+    # Storage of its own: a rolled-back test leaves its files, and a later trial 1 would clash with them.
+    settings.MEDIA_ROOT = str(tmp_path / "media")
     trial = import_path(clinic_world["session_a"], trial_bundle, machine=clinic_world["machine_a"])
     trial.queue()
     return trial
@@ -23,8 +25,10 @@ def stored_trial(clinic_world, trial_bundle) -> Trial:
 
 def test_it_reads_a_bundle_in_local_storage_where_it_lies(stored_trial, tmp_path: Path) -> None:
     files = bundle_files(stored_trial)
-    folder = materialize(stored_trial, tmp_path, files)
-    assert folder == Path(files[0].file.path).parent and not any(tmp_path.iterdir())  # nothing copied
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    folder = materialize(stored_trial, scratch, files)
+    assert folder == Path(files[0].file.path).parent and not any(scratch.iterdir())  # nothing copied
     assert estimation.load_bundle(folder).trial.leg == stored_trial.leg
 
 
@@ -36,8 +40,10 @@ def test_it_copies_a_bundle_whose_stored_names_are_not_its_own(stored_trial, tmp
     new = old.with_name(f"{old.stem}_x1{old.suffix}")
     old.rename(new)
     renamed.file.name = str(Path(renamed.file.name).with_name(new.name))
-    folder = materialize(stored_trial, tmp_path, files)
-    assert folder == tmp_path and (tmp_path / renamed.name).read_bytes() == new.read_bytes()
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    folder = materialize(stored_trial, scratch, files)
+    assert folder == scratch and (scratch / renamed.name).read_bytes() == new.read_bytes()
 
 
 def test_it_stores_the_series_compressed_apart_and_serves_the_whole_document(stored_trial, trial_bundle) -> None:

@@ -10,6 +10,7 @@ from django.utils import timezone
 
 import estimation
 
+from .audit import AuditEvent
 from .records import ClinicScopedQuerySet, Machine
 
 
@@ -103,6 +104,9 @@ class MachineFit(models.Model):
         self.adopted = found.improves and self.pooled is not None
         with transaction.atomic():
             self.save()
+            outcome = "adopted" if self.adopted else "not adopted: it did not lower the held-out force error"
+            what = f"machine {self.machine_id} fit v{self.version} {outcome}"
+            AuditEvent.record_clinic(self.created_by, self.machine.clinic_id, AuditEvent.CHANGE, what)
             if self.adopted:
                 Machine.objects.filter(pk=self.machine_id).update(adopted_fit=self)
 
