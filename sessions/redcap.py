@@ -77,6 +77,8 @@ def redcap_export(clinic_ids: list[int]) -> tuple[str, str]:
             current_run__isnull=False,
         )
         .select_related("session__patient", "current_run")
+        # Only the summary columns are exported: the result documents and series stay in the database.
+        .defer("current_run__result", "current_run__series", "current_run__parameters", "current_run__log")
         .order_by("session__patient__code", "session__week", "processed_at")
     )
     rows: dict[tuple[str, int], dict[str, object]] = {}

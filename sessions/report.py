@@ -98,9 +98,10 @@ def _chart(weeks: list[dict], trend: dict, key: str, title: str) -> Drawing:
     plot.x, plot.y, plot.width, plot.height = 14 * mm, 14 * mm, 110 * mm, 40 * mm
     plot.data = series
     for k, (colour, dash, marker) in enumerate(styles):
-        plot.lines[k].strokeColor = colour
+        # The weekly values are points, not a line (a zero-width line would still print as a hairline).
+        plot.lines[k].strokeColor = colour if marker is None else None
         plot.lines[k].symbol = marker
-        plot.lines[k].strokeWidth = 0 if marker is not None else 1  # the weekly values are points, not a line
+        plot.lines[k].strokeWidth = 1
         if dash:
             plot.lines[k].strokeDashArray = dash
     first, last = min(p[0] for s in series for p in s), max(p[0] for s in series for p in s)

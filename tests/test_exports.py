@@ -286,3 +286,17 @@ def test_the_chart_draws_changes_within_the_mdc_as_noise_and_rings_the_others() 
     ringed = next(t for t in figure.data if t.name == "change beyond the MDC95")
     assert list(ringed.x) == [3, 4]  # +1 is noise; +4 and +10 are beyond 2
     assert not progress_figure(weeks, {}, "reps_normalized", "Repetitions").layout.shapes
+
+
+def test_the_redcap_export_takes_the_same_queries_however_many_trials(
+    clinic_world, two_weeks, django_assert_num_queries
+) -> None:
+    """Pinned at 4: the user's clinics, the trials (summary columns only), the patients, the audit insert."""
+    client = clinic_world["client"](clinic_world["owner"])
+    with django_assert_num_queries(4):
+        assert client.get("/api/v1/cohort/redcap/").status_code == 200
+    for trial in list(two_weeks.values())[:2]:  # two more trials (copies sharing the runs)
+        trial.pk = None
+        trial.save()
+    with django_assert_num_queries(4):
+        assert client.get("/api/v1/cohort/redcap/").status_code == 200
