@@ -89,6 +89,8 @@ def sweep_stale_runs() -> int:
     - A queued trial whose message never left (broker down) is sent; one whose message left
       ``ACLPRESS_REDISPATCH_S`` ago and that no worker has claimed is sent again (a broker that
       restarted without persistence lost it).
+    - A machine fit queued or running for ``MachineFit.STALE_AFTER`` (30 minutes) is failed: its
+      worker or its message was lost, and the machine keeps the fit it had.
     - Scratch folders of dead processes are removed.
     """
     swept = 0
@@ -112,6 +114,7 @@ def sweep_stale_runs() -> int:
     )
     for trial_id, priority in waiting.values_list("pk", "priority"):
         swept += dispatch(trial_id, priority)
+    swept += MachineFit.fail_abandoned()
     clean_scratch()
     return swept
 

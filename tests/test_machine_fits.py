@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+from datetime import timedelta
 from unittest import mock
 
 import pytest
 from django.core.management import call_command
 from django.test import Client
+from django.utils import timezone
 
 from estimation import Machine as CoreMachine
 from estimation import MachineFit as CoreFit
 from estimation import run_cohort
 from estimation.machine_fit import HeldOutForce
 from patients.models import AuditEvent, MachineFit, Patient
+from sessions.dispatch import sweep_stale_runs
 from sessions.models import Trial
 from sessions.progress import cohort_summary
 from sessions.tasks import fit_machine, process_trial
@@ -161,3 +164,14 @@ def test_the_platforms_cohort_summary_matches_the_command_line_once_the_fit_is_a
         for side in ("estimated", "measured"):
             expected = command_line["trends"][key][side]["increase_pct"]
             assert platform["trends"][key][side]["increase_pct"] == pytest.approx(expected, abs=0.2), (key, side)
+
+
+def test_the_sweeper_fails_a_fit_whose_worker_was_lost(clinic_world) -> None:
+    fit = MachineFit.start(clinic_world["machine_a"], clinic_world["owner"])
+    MachineFit.objects.filter(pk=fit.pk).update(status=MachineFit.RUNNING, created=timezone.now() - timedelta(hours=1))
+    fresh = MachineFit.start(clinic_world["machine_a"], clinic_world["owner"])
+    assert sweep_stale_runs() == 1
+    fit.refresh_from_db()
+    fresh.refresh_from_db()
+    assert fit.status == MachineFit.FAILED and "worker stopped" in fit.error
+    assert fresh.status == MachineFit.QUEUED  # not yet 30 minutes old

@@ -73,13 +73,20 @@ class MachineFit(models.Model):
     STALE_AFTER = timedelta(minutes=30)
 
     @classmethod
-    def pending(cls, machine: Machine) -> MachineFit | None:
-        """The machine's fit still queued or running, if any; an abandoned one is failed first."""
-        open_fits = cls.objects.filter(machine=machine, status__in=[cls.QUEUED, cls.RUNNING])
-        open_fits.filter(created__lt=timezone.now() - cls.STALE_AFTER).update(
+    def fail_abandoned(cls) -> int:
+        """Fail the fits queued or running for :attr:`STALE_AFTER` (their worker or message was lost)."""
+        abandoned = cls.objects.filter(
+            status__in=[cls.QUEUED, cls.RUNNING], created__lt=timezone.now() - cls.STALE_AFTER
+        )
+        return abandoned.update(
             status=cls.FAILED, error="the worker stopped before the fit finished", finished_at=timezone.now()
         )
-        return open_fits.first()
+
+    @classmethod
+    def pending(cls, machine: Machine) -> MachineFit | None:
+        """The machine's fit still queued or running, if any; an abandoned one is failed first."""
+        cls.fail_abandoned()
+        return cls.objects.filter(machine=machine, status__in=[cls.QUEUED, cls.RUNNING]).first()
 
     def record(self, found: estimation.MachineFit, *, trial_ids: list[int], log: str) -> None:
         """Store what the core found, and adopt it on the machine if it lowers the held-out force NRMSE."""
