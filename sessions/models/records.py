@@ -153,12 +153,6 @@ class Trial(models.Model):
         fields = {"heartbeat_at": timezone.now()} | ({"progress": float(progress)} if progress is not None else {})
         Trial.objects.filter(pk=self.pk, status=Trial.RUNNING, claimed_by=worker).update(**fields)
 
-    def report_progress(self, fraction: float) -> None:
-        now = timezone.now()
-        Trial.objects.filter(pk=self.pk, status=Trial.RUNNING).update(
-            progress=float(fraction), modified=now, heartbeat_at=now
-        )
-
     def succeed(self, run: EstimationRun, *, worker: str, calibration: tuple[str, str]) -> bool:
         """Done, with this run's results and the (name, sha256) of the calibration it used.
 
