@@ -1,4 +1,4 @@
-"""Return-to-sport criteria: LSI by its formula, MDC95 on data whose measurement noise is known."""
+"""Return-to-sport criteria: LSI by its formula, MDC95 on data whose noise is known, and the MDC band on the charts."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from estimation import limb_symmetry_index, minimal_detectable_change
+from sessions.charts import progress_figure
 
 
 def test_the_lsi_is_involved_over_uninvolved() -> None:
@@ -33,3 +34,19 @@ def test_the_mdc_recovers_a_known_measurement_noise_under_a_training_trend() -> 
 def test_the_mdc_needs_repeated_tests() -> None:
     assert minimal_detectable_change([[10.0, 11.0]]) is None  # one difference: no spread to measure
     assert minimal_detectable_change([]) is None
+
+
+def _week(week: int, reps: float, best: float) -> dict:
+    value = {"estimated": reps, "measured": None}
+    normalised = {"estimated": reps / best, "measured": None}
+    return {"week": week, "reps": value, "reps_normalized": normalised}
+
+
+def test_the_chart_draws_changes_within_the_mdc_as_noise_and_rings_the_others() -> None:
+    weeks = [_week(1, 10, 20), _week(2, 11, 20), _week(3, 14, 20), _week(4, 20, 20)]
+    figure = progress_figure(weeks, {}, "reps_normalized", "Repetitions", mdc95=2.0)
+    band = figure.layout.shapes[0]
+    assert (band.y0, band.y1) == pytest.approx((0.5 - 0.1, 0.5 + 0.1))  # week 1's 10 of 20 +- 2 of 20
+    ringed = next(t for t in figure.data if t.name == "change beyond the MDC95")
+    assert list(ringed.x) == [3, 4]  # +1 is noise; +4 and +10 are beyond 2
+    assert not progress_figure(weeks, {}, "reps_normalized", "Repetitions").layout.shapes

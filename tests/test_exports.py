@@ -18,7 +18,6 @@ from pypdf import PdfReader
 from estimation import AnalogChannel, read_time_series, write_c3d
 from patients.models import AuditEvent
 from sessions.bundles import import_path
-from sessions.charts import progress_figure
 from sessions.models import Session, Trial
 from sessions.tasks import process_trial
 
@@ -270,22 +269,6 @@ def test_the_patient_and_trial_pages_link_the_exports(clinic_world, two_weeks) -
     assert f"/api/v1/patients/{patient.pk}/report.pdf" in page and f"/api/v1/patients/{patient.pk}/fhir/" in page
     assert f"/api/v1/trials/{trial.pk}/c3d/" in client.get(f"/trials/{trial.pk}/").content.decode()
     assert "/api/v1/cohort/redcap/" in client.get("/cohort/").content.decode()
-
-
-def _week(week: int, reps: float, best: float) -> dict:
-    value = {"estimated": reps, "measured": None}
-    normalised = {"estimated": reps / best, "measured": None}
-    return {"week": week, "reps": value, "reps_normalized": normalised}
-
-
-def test_the_chart_draws_changes_within_the_mdc_as_noise_and_rings_the_others() -> None:
-    weeks = [_week(1, 10, 20), _week(2, 11, 20), _week(3, 14, 20), _week(4, 20, 20)]
-    figure = progress_figure(weeks, {}, "reps_normalized", "Repetitions", mdc95=2.0)
-    band = figure.layout.shapes[0]
-    assert (band.y0, band.y1) == pytest.approx((0.5 - 0.1, 0.5 + 0.1))  # week 1's 10 of 20 +- 2 of 20
-    ringed = next(t for t in figure.data if t.name == "change beyond the MDC95")
-    assert list(ringed.x) == [3, 4]  # +1 is noise; +4 and +10 are beyond 2
-    assert not progress_figure(weeks, {}, "reps_normalized", "Repetitions").layout.shapes
 
 
 def test_the_redcap_export_takes_the_same_queries_however_many_trials(
