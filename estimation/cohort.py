@@ -17,7 +17,7 @@ from .errors import InputError
 from .io import CohortBundle, TrialData, load_bundle, read_cohort
 from .kinematics import Kinematics
 from .machine import Machine
-from .machine_fit import FITTED_FIELDS, instrumented, with_fit
+from .machine_fit import fitted_fields, instrumented, with_fit
 from .methods import get_method
 from .pipeline import estimate_kinematics
 from .result import Measured, build_result, measure
@@ -64,7 +64,7 @@ def _fit_document(fitted: dict[str, Machine]) -> dict[str, Any] | None:
         return None
     return {
         "mode": "leave-one-patient-out",
-        "patients": {p: {k: getattr(m, k) for k in FITTED_FIELDS} for p, m in sorted(fitted.items())},
+        "patients": {p: fitted_fields(m) for p, m in sorted(fitted.items())},
     }
 
 

@@ -20,7 +20,7 @@ from django.db.models import Q
 from django.utils import timezone
 from kombu.exceptions import OperationalError
 
-from patients.models import Machine, MachineFit
+from patients.models import AuditEvent, Machine, MachineFit
 
 from .models import Trial
 from .scratch import clean_scratch
@@ -44,17 +44,24 @@ def enqueue(trial: Trial, *, reprocess: bool = False, by_person: bool = True) ->
     return True
 
 
-def reprocess_machine(machine: Machine) -> int:
-    """Queue every trial of the machine again, at the re-run priority; returns how many (running ones wait)."""
+def reprocess_machine(machine: Machine, user) -> int:
+    """Queue every trial of the machine again, at the re-run priority, and audit it; returns how many
+    (running ones wait)."""
     trials = Trial.objects.filter(machine=machine, session__patient__archived_at=None).exclude(status=Trial.UPLOADED)
-    return sum(enqueue(trial, reprocess=True) for trial in trials)
+    with transaction.atomic():
+        queued = sum(enqueue(trial, reprocess=True) for trial in trials)
+        what = f"machine {machine.pk}: {queued} trials queued again"
+        AuditEvent.record_clinic(user, machine.clinic_id, AuditEvent.CHANGE, what)
+    return queued
 
 
 def enqueue_fit(machine: Machine, user) -> MachineFit | None:
-    """Queue a new version of the machine's fit; ``None`` while another is queued or running."""
+    """Queue a new version of the machine's fit, audited; ``None`` while another is queued or running."""
     if MachineFit.pending(machine) is not None:
         return None
-    fit = MachineFit.start(machine, user)
+    with transaction.atomic():
+        fit = MachineFit.start(machine, user)
+        AuditEvent.record_clinic(user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk} fit queued")
     transaction.on_commit(lambda: _send_fit(fit.pk))
     return fit
 

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from django.contrib.auth.decorators import login_required
 from django.core.exceptions import PermissionDenied
-from django.db import transaction
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
 import estimation
-from patients.models import AuditEvent, Machine, MachineFit
+from patients.models import Machine, MachineFit
 from patients.views import MachineForm
 
 from .charts import fit_figure, to_json
@@ -68,19 +67,12 @@ def _administered_machine(request, pk: int) -> Machine:
 @login_required
 @require_POST
 def machine_fit(request, pk: int):
-    machine = _administered_machine(request, pk)
-    if enqueue_fit(machine, request.user) is not None:
-        AuditEvent.record_clinic(request.user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk} fit queued")
+    enqueue_fit(_administered_machine(request, pk), request.user)  # a fit already pending shows on the page
     return redirect("page-machine", pk=pk)
 
 
 @login_required
 @require_POST
 def machine_reprocess(request, pk: int):
-    machine = _administered_machine(request, pk)
-    with transaction.atomic():
-        queued = reprocess_machine(machine)
-    AuditEvent.record_clinic(
-        request.user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk}: {queued} trials queued again"
-    )
+    reprocess_machine(_administered_machine(request, pk), request.user)
     return redirect("page-machine", pk=pk)

@@ -119,7 +119,3 @@ class MachineFit(models.Model):
 
     def fields_for(self, patient_id: int) -> dict | None:
         return self.per_patient.get(str(patient_id), self.pooled)
-
-    @property
-    def improves(self) -> bool:
-        return None not in (self.nrmse_entered, self.nrmse_fitted) and self.nrmse_fitted < self.nrmse_entered

@@ -8,7 +8,6 @@ from __future__ import annotations
 import io
 import zipfile
 
-from django.http import HttpResponse
 from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework.exceptions import NotFound, ValidationError
 from rest_framework.renderers import JSONRenderer
@@ -18,16 +17,10 @@ from rest_framework.views import APIView
 from patients.api.base import ClinicScopedViewSet
 from patients.models import AuditEvent, Patient, clinic_ids
 from sessions.api.renderers import CSVFileRenderer, FHIRRenderer, PDFRenderer, ZipRenderer
+from sessions.exports import attachment
 from sessions.fhir import patient_bundle
 from sessions.redcap import redcap_export
 from sessions.report import progress_report
-
-
-def attachment(body: bytes | str, filename: str, content_type: str) -> HttpResponse:
-    """A download saved under ``filename`` (the views' renderers only negotiate it and render errors)."""
-    response = HttpResponse(body, content_type=content_type)
-    response["Content-Disposition"] = f'attachment; filename="{filename}"'
-    return response
 
 
 def requested_clinics(request) -> list[int]:

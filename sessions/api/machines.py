@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from django.db import transaction
 from drf_spectacular.utils import extend_schema, inline_serializer
 from rest_framework import serializers, status
 from rest_framework.response import Response
 
 from patients.api.base import ClinicScopedViewSet, Conflict
 from patients.api.serializers import MachineFitSerializer
-from patients.models import AuditEvent, Machine
+from patients.models import Machine
 from sessions.dispatch import enqueue_fit, reprocess_machine
 
 REPROCESSED = inline_serializer("Reprocessed", {"queued": serializers.IntegerField()})
@@ -32,7 +31,6 @@ class MachineFitViewSet(ClinicScopedViewSet):
         fit = enqueue_fit(machine, request.user)
         if fit is None:
             raise Conflict("a fit of this machine is already queued or running")
-        AuditEvent.record_clinic(request.user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk} fit queued")
         return Response(MachineFitSerializer(fit).data, status=status.HTTP_202_ACCEPTED)
 
     @extend_schema(responses={200: MachineFitSerializer(many=True)})
@@ -45,9 +43,5 @@ class MachineFitViewSet(ClinicScopedViewSet):
     @extend_schema(request=None, responses={202: REPROCESSED})
     def reprocess(self, request, pk=None):
         """Queue every trial of the machine again (behind new uploads), to use its adopted fit."""
-        machine = self.get_object()
-        with transaction.atomic():
-            queued = reprocess_machine(machine)
-        what = f"machine {machine.pk}: {queued} trials queued again"
-        AuditEvent.record_clinic(request.user, machine.clinic_id, AuditEvent.CHANGE, what)
+        queued = reprocess_machine(self.get_object(), request.user)
         return Response({"queued": queued}, status=status.HTTP_202_ACCEPTED)

@@ -12,13 +12,14 @@ from rest_framework.views import APIView
 from estimation import InputError
 from patients.api.base import AuditedMixin, ClinicScopedModelViewSet, ClinicScopedViewSet, Conflict
 from patients.models import AuditEvent, Patient
-from sessions.api.exports import attachment, requested_clinics
+from sessions.api.exports import requested_clinics
 from sessions.api.filters import SessionFilter, TrialFilter
 from sessions.api.renderers import C3DRenderer, CSVRenderer, cohort_rows, progress_rows
 from sessions.api.serializers import SessionSerializer, TrialSerializer, TrialUploadSerializer
 from sessions.bundles import SINGLE_FILES, accept_upload
 from sessions.c3d import trial_c3d
 from sessions.dispatch import enqueue
+from sessions.exports import attachment
 from sessions.models import Session, Trial, UploadKey
 from sessions.progress import cached_cohort_summary, parse_load, patient_progress
 

@@ -131,8 +131,7 @@ class Command(BaseCommand):
             f"held-out force NRMSE {version.nrmse_entered:.4f} entered, {version.nrmse_fitted:.4f} fitted, "
             f"adopted: {version.adopted}"
         )
-        with transaction.atomic():
-            reprocess_machine(machine)
+        reprocess_machine(machine, None)
         _wait_for(lambda: not ours.filter(status__in=[Trial.QUEUED, Trial.RUNNING]).exists())
         fitted, command_line = cohort_summary([clinic.pk]), run_cohort(folder)
         self.stdout.write(f"{'':34}{'entered':>9}{'fitted':>9}{'command line':>14}")
