@@ -4,6 +4,10 @@
 # or run more workers on other machines pointed at the same DATABASE_URL and CELERY_BROKER_URL.
 x-app: &app
   build: .
+  # A worker's main process can exit when Redis restarts under it (a reconnect race in kombu's ack of a
+  # message whose connection just closed): the supervisor starts it again, and its trials are recovered
+  # by redelivery and the sweeper (docs/deployment.md). The same for web and beat.
+  restart: unless-stopped
   environment: &env
     SECRET_KEY: ${SECRET_KEY:?set SECRET_KEY}
     ALLOWED_HOSTS: ${ALLOWED_HOSTS:-localhost,127.0.0.1}
@@ -46,6 +50,7 @@ services:
   redis:
     image: redis:7
     command: redis-server --appendonly yes
+    restart: unless-stopped
     volumes: [redis:/data]
   objects:
     image: minio/minio

@@ -8,7 +8,9 @@ each in its own process group. Rounds of faults, each while a trial is running:
 - a broker restart that loses the queued messages;
 - the broker down while a trial is uploaded (in a separate process, as a web request would be).
 
-After the last fault every trial must be done within two minutes. The counts are printed.
+After the last fault every trial must be done within two minutes. A worker whose main process exits
+(Celery can, when Redis restarts under it) is started again, as the deployment's supervisor does
+(``restart: unless-stopped``); the counts and the restarts are printed.
 """
 
 from __future__ import annotations
@@ -116,7 +118,7 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
         for _ in range(count):
             import_path(session, trial_bundle).queue()  # dispatched by the worker's sweeps
 
-    faults = []
+    faults, restarts = [], 0
     try:
         queue_batch(12)
         worker.start()
@@ -148,6 +150,9 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
         while time.monotonic() - last_fault < RECOVERY_S:
             if not Trial.objects.exclude(status=Trial.DONE).exists():
                 break
+            if worker.process.poll() is not None:  # exited on the broker restart: a supervisor restarts it
+                worker.start()
+                restarts += 1
             time.sleep(0.5)
         recovered_s = time.monotonic() - last_fault
     finally:
@@ -162,7 +167,8 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
     with capsys.disabled():
         print(
             f"\nfault harness: {len(faults)} faults, {trials} trials: {done} done, {lost} lost, {stuck} stuck, "
-            f"{twice} done twice; all done {recovered_s:.1f} s after the last fault"
+            f"{twice} done twice; all done {recovered_s:.1f} s after the last fault; "
+            f"{restarts} supervisor restarts of a worker that exited"
         )
     assert (lost, stuck, twice) == (0, 0, 0)
     assert recovered_s < RECOVERY_S
