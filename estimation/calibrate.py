@@ -3,12 +3,15 @@
 From the trials that carry an encoder and a force plate, for each patient, using only the
 *other* patients' trials (a patient's own sensors never enter their estimates):
 
-1. ``track_lag_s``: the median delay of the camera track behind the encoder, by
-   :func:`estimation.scoring.estimate_clock_offset`, over the trials whose clocks are shared
-   (no ``align_clocks``). Hips on soft tissue follow the seat late.
-   ``track_gain``: the least-squares scale from the advanced camera track to the encoder's
-   travel (mean-removed), ``sum cov / sum var`` over trials. Soft tissue also travels a little
-   less than the seat; a lens or calibration error scales the same way.
+1. ``track_lag_s``, ``track_lead_s`` and ``track_gain``: how the camera track follows the
+   encoder. Hips on soft tissue follow the seat late and travel a little less than it. Late may
+   be a delay (the track read at ``t + lag``) or a first-order lag (the track led by
+   ``x + lead x'``, the inverse of a lag of that time constant); which one, or what mixture, is
+   read off the data: at each delay of a 5-ms grid the encoder is fitted by least squares on the
+   track's position and velocity, pooled over the trials whose clocks are shared (no
+   ``align_clocks``), and the delay with the least residual wins. ``track_gain`` is then the
+   least-squares scale from the corrected track to the encoder's travel (mean-removed),
+   ``sum cov / sum var`` over trials; a lens or calibration error scales the same way.
 2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
    corrected by that lag and gain, each trial screened (once, on its own data) by its force NRMSE
    under the stored machine.
@@ -31,12 +34,17 @@ import numpy as np
 
 from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .machine import Machine
-from .scoring import estimate_clock_offset, nrmse
+from .scoring import nrmse
 from .smoothing import Track
 
 #: A trial whose camera force under the stored machine misses its force plate by more than
 #: this NRMSE is a failed track, not information about friction: it stays out of the fit.
 FIT_SCREEN_NRMSE = 0.5
+#: Delays of the camera track behind the encoder searched by the calibration (s), 5 ms apart:
+#: soft tissue follows the seat by tens of milliseconds, and a camera's time stamps may be late or early.
+DELAY_GRID_S = np.arange(-100, 101) * 0.005
+#: Residuals (as a share of a trial's encoder variance) within this of the least count as a tie.
+DELAY_TIE = 1e-9
 #: The spline's second derivative is poorly held by data in its outermost knot spans: the peak
 #: is looked for this far inside the window (two knot spacings of the default smoother).
 PEAK_EDGE_S = 0.4
@@ -57,19 +65,9 @@ class Instrumented:
     #: Whether the sensors' clock differs from the camera's (then the lag cannot be seen).
     align_clocks: bool = False
 
-    def lag_s(self) -> float | None:
-        """How long the camera track lags the encoder, on a trial whose clocks are shared."""
-        if self.align_clocks:
-            return None
-        t, x = self.track.time_s, self.track.displacement_m
-        ok = np.isfinite(self.displacement_m)
-        if ok.sum() < 20:
-            return None
-        return -estimate_clock_offset(t, x, t[ok], self.displacement_m[ok], max_offset_s=0.5)
-
-    def corrected(self, *, lag_s: float = 0.0, gain: float = 1.0) -> Instrumented:
-        """The same trial with its camera track advanced and scaled (:meth:`Track.corrected`)."""
-        return replace(self, track=self.track.corrected(lag_s=lag_s, gain=gain))
+    def corrected(self, *, lag_s: float = 0.0, lead_s: float = 0.0, gain: float = 1.0) -> Instrumented:
+        """The same trial with its camera track advanced, led and scaled (:meth:`Track.corrected`)."""
+        return replace(self, track=self.track.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain))
 
 
 def _force(sample: Instrumented, machine: Machine) -> np.ndarray:
@@ -161,32 +159,86 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     return model, (float(low), float(high))
 
 
-def _lags(samples: list[Instrumented], patients: set[str]) -> dict[str, float]:
-    found = [(s.patient, s.lag_s()) for s in samples]
-    return {
-        p: float(np.median(others)) if (others := [lag for q, lag in found if q != p and lag is not None]) else 0.0
-        for p in patients
-    }
+def _dynamics_terms(sample: Instrumented) -> np.ndarray | None:
+    """Per delay of :data:`DELAY_GRID_S`: the normal equations of the encoder on the camera's position and velocity.
+
+    Each row holds ``(xx, xv, vv, xy, vy, yy)`` of the mean-removed series, the camera's read at
+    ``t + delay``, over the samples that every delay of the grid can read, divided by ``yy`` so that
+    every trial weighs the same. ``None`` for a trial whose clocks differ from the camera's.
+    """
+    if sample.align_clocks:
+        return None
+    t, y = sample.track.time_s, sample.displacement_m
+    inside = np.isfinite(y) & (t + DELAY_GRID_S[0] >= t[0]) & (t + DELAY_GRID_S[-1] <= t[-1])
+    if inside.sum() < 20:
+        return None
+    at = t[inside][None, :] + DELAY_GRID_S[:, None]
+    x = np.interp(at, t, sample.track.displacement_m)
+    v = np.interp(at, t, sample.track.velocity_mps)
+    x, v = x - x.mean(axis=1, keepdims=True), v - v.mean(axis=1, keepdims=True)
+    y = y[inside] - y[inside].mean()
+    yy = float(y @ y)
+    if yy <= 0 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+        return None
+    xx, xv, vv = np.sum(x * x, axis=1), np.sum(x * v, axis=1), np.sum(v * v, axis=1)
+    terms = np.column_stack([xx, xv, vv, x @ y, v @ y, np.full(xx.size, yy)])
+    return terms / yy
+
+
+def _delay_and_lead(terms: np.ndarray) -> tuple[float, float]:
+    """The delay and lead of the pooled normal equations: the least residual over the grid, lead >= 0.
+
+    At each delay ``d`` the encoder ``y`` is fitted as ``g (x + lead x')`` of the camera track read
+    at ``t + d``; a negative lead (the camera ahead of the sled at high frequencies) is refitted
+    as none. Where several delays fit alike within :data:`DELAY_TIE` (a single frequency, for which
+    a delay and a lead are the same correction), the longest delay, with the least lead, wins.
+    """
+    xx, xv, vv, xy, vy, yy = terms.T
+    det = xx * vv - xv**2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = (vv * xy - xv * vy) / det
+        h = (xx * vy - xv * xy) / det
+        lead = h / g
+        both = yy - (g * xy + h * vy)
+        alone = yy - xy**2 / xx
+    usable = (det > 1e-12 * xx * vv) & (g > 0) & (lead > 0)
+    residual = np.where(usable, both, alone)
+    lead = np.where(usable, lead, 0.0)
+    best = np.nanmin(residual)
+    tied = np.flatnonzero(residual <= best + DELAY_TIE * np.mean(yy))
+    chosen = int(tied[-1])
+    return float(DELAY_GRID_S[chosen]), float(lead[chosen])
+
+
+def _dynamics(samples: list[Instrumented], patients: set[str]) -> dict[str, tuple[float, float]]:
+    """Per patient, the track's delay and lead fitted on the other patients' trials with shared clocks."""
+    found = [(s.patient, terms) for s in samples if (terms := _dynamics_terms(s)) is not None]
+    out = {}
+    for patient in patients:
+        others = [terms for q, terms in found if q != patient]
+        out[patient] = _delay_and_lead(np.sum(others, axis=0)) if others else (0.0, 0.0)
+    return out
 
 
 def leave_one_patient_out(samples: list[Instrumented], patients: set[str]) -> dict[str, Machine]:
     """Per patient, the machine and camera calibration fitted on every other patient's instrumented trials."""
     if not samples:
         return {}
-    lags = _lags(samples, patients)
     # Each trial is screened on its own data alone, so the screen can be decided once.
     kept = [s for s in samples if plausible(s)]
+    dynamics = _dynamics(kept, patients)
     fitted = {}
     for patient in patients:
-        others = [s.corrected(lag_s=lags[patient]) for s in kept if s.patient != patient]
-        machine = _fit_others(others, lags[patient])
+        lag, lead = dynamics[patient]
+        others = [s.corrected(lag_s=lag, lead_s=lead) for s in kept if s.patient != patient]
+        machine = _fit_others(others, lag, lead)
         if machine is not None:
             fitted[patient] = machine
     return fitted
 
 
-def _fit_others(others: list[Instrumented], lag: float) -> Machine | None:
-    """The calibration from ``others`` (tracks already advanced by ``lag``)."""
+def _fit_others(others: list[Instrumented], lag: float, lead: float) -> Machine | None:
+    """The calibration from ``others`` (tracks already advanced by ``lag`` and led by ``lead``)."""
     if not others:
         return None
     cov, var = np.sum([_gain_terms(s) for s in others], axis=0)
@@ -194,7 +246,7 @@ def _fit_others(others: list[Instrumented], lag: float) -> Machine | None:
         return None
     gain = float(np.clip(cov / var, 0.5, 1.5))
     others = [s.corrected(gain=gain) for s in others]
-    machine = _machine_for(others, replace(others[0].machine, track_lag_s=lag, track_gain=gain))
+    machine = _machine_for(others, replace(others[0].machine, track_lag_s=lag, track_lead_s=lead, track_gain=gain))
     if machine is None:
         return None
     peak = _peak_terms(others, machine)

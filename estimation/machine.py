@@ -16,12 +16,15 @@ used only by the ``default`` method:
     Fraction of the patient's mass that moves with the sled (the legs rotate about
     the fixed feet, so not all of the body accelerates with the sled).
 
-Three more describe how the camera's view of this machine relates to its sensors; they are
+Five more describe how the camera's view of this machine relates to its sensors; they are
 fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) and used by the
 ``default`` method only:
 
 ``track_lag_s``
-    How long the hips lag the sled (soft tissue follows the seat): the track is advanced by it.
+    How long the hips lag the sled as a delay (soft tissue follows the seat): the track is advanced by it.
+``track_lead_s``
+    The time constant of a first-order lag of the hips behind the sled: the track is led by it
+    (``x + lead x'``), after the advance.
 ``track_gain``
     Sled travel per metre of hip travel (soft tissue: the hips move a little less than the seat).
 ``peak_model``
@@ -57,6 +60,7 @@ class Machine:
     viscous_ns_per_m: float = 0.0
     moving_mass_fraction: float = 1.0
     track_lag_s: float = 0.0
+    track_lead_s: float = 0.0
     track_gain: float = 1.0
     peak_model: tuple[float, float, float, float, float] | None = None
     peak_interval_log: tuple[float, float] | None = None

@@ -33,12 +33,13 @@ FITTED_FIELDS = (
     "viscous_ns_per_m",
     "moving_mass_fraction",
     "track_lag_s",
+    "track_lead_s",
     "track_gain",
     "peak_model",
     "peak_interval_log",
 )
 #: The scalar fitted fields, whose spread over the leave-one-out fits is their uncertainty.
-SCALAR_FIELDS = FITTED_FIELDS[:5]
+SCALAR_FIELDS = FITTED_FIELDS[:6]
 #: A patient id no trial carries (codes are letters, digits and ``. _ -``).
 _NOBODY = "\x00nobody"
 
@@ -49,7 +50,9 @@ def with_fit(machine: Machine, fitted: dict[str, Any] | Machine | None) -> Machi
         return machine
     if isinstance(fitted, Machine):
         return replace(machine, **{k: getattr(fitted, k) for k in FITTED_FIELDS})
-    values = {k: fitted.get(k) for k in FITTED_FIELDS}
+    # A fit stored before a field existed lacks it: the machine keeps its own value, the one that
+    # fit was made with (``track_lead_s`` came in 2026-12: no lead).
+    values = {k: fitted[k] for k in FITTED_FIELDS if k in fitted}
     return replace(machine, **{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 

@@ -177,8 +177,10 @@ def build_result(
     """
     machine = machine or data.trial.machine
     method = get_method(kin.method)
-    # The camera track as the sled's: advanced and scaled by the machine's calibration (if any).
-    kin = replace(kin, track=kin.track.corrected(lag_s=machine.track_lag_s, gain=machine.track_gain))
+    # The camera track as the sled's: advanced, led and scaled by the machine's calibration (if any).
+    kin = replace(
+        kin, track=kin.track.corrected(lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain)
+    )
     track = kin.track
     force = estimate_force(kin, data, machine=machine)
     measured = measured if measured is not None else measure(kin, data)

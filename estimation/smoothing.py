@@ -42,17 +42,28 @@ class Track:
     #: the average leverage, ``sigma sqrt(dof / n)``; 0 where the smoother gives none.
     standard_error_m: float = 0.0
 
-    def corrected(self, *, lag_s: float = 0.0, gain: float = 1.0) -> Track:
-        """The track advanced by ``lag_s`` (read at ``t + lag_s``, held at its ends) and scaled by ``gain``."""
-        if lag_s == 0.0 and gain == 1.0:
+    def corrected(self, *, lag_s: float = 0.0, lead_s: float = 0.0, gain: float = 1.0) -> Track:
+        """The track advanced by ``lag_s``, led by ``lead_s`` and scaled by ``gain``, in that order.
+
+        Advancing reads each series at ``t + lag_s`` (held at its ends): the inverse of a pure
+        delay. Leading adds ``lead_s`` times each series' derivative (``x + lead_s x'``): the
+        exact inverse of a first-order lag of that time constant, whose output ``y`` obeys
+        ``y + lead_s y' = x``. The acceleration's derivative is taken by central differences
+        on the grid. The standard error is scaled by the gain only.
+        """
+        if lag_s == 0.0 and lead_s == 0.0 and gain == 1.0:
             return self
         t = self.time_s
 
         def moved(values: np.ndarray) -> np.ndarray:
-            return gain * (np.interp(t + lag_s, t, values) if lag_s else values)
+            return np.interp(t + lag_s, t, values) if lag_s else values
 
-        series = (self.displacement_m, self.smoothed_m, self.velocity_mps, self.acceleration_mps2)
-        return Track(t, *(moved(v) for v in series), gain * self.standard_error_m)
+        x, v, a = moved(self.smoothed_m), moved(self.velocity_mps), moved(self.acceleration_mps2)
+        raw = moved(self.displacement_m)
+        if lead_s:
+            jerk = np.gradient(a, t) if t.size > 1 else np.zeros_like(a)
+            x, raw, v, a = x + lead_s * v, raw + lead_s * v, v + lead_s * a, a + lead_s * jerk
+        return Track(t, gain * raw, gain * x, gain * v, gain * a, gain * self.standard_error_m)
 
 
 def uniform_grid(start: float, end: float, step: float) -> np.ndarray:

@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from estimation.calibrate import Instrumented, force_at_rest, interior_peak, leave_one_patient_out, peak_features
 from estimation.force import machine_force
@@ -16,19 +17,30 @@ from estimation.smoothing import Track
 MACHINE = Machine()
 
 
-def _push_track(period: float, phase: float, step: float = 0.05) -> Track:
-    """Cosine repetitions ``x = 0.2 (1 - cos(w (t - phase)))`` with exact derivatives."""
+def _push_track(period: float, phase: float, *, delay: float = 0.0, lag: float = 0.0, step: float = 0.05) -> Track:
+    """Repetitions ``x = sum a (1 - cos(w (t - phase)))`` of two frequencies, with exact derivatives.
+
+    ``delay`` reads them late; ``lag`` passes them through a first-order lag of that time constant
+    (``y + lag y' = x``: each frequency scaled by ``1 / (1 + i w lag)``). Two frequencies, 3.7 apart,
+    so that a delay and a lag are told apart: at one frequency they are the same correction.
+    """
     t = np.arange(0.0, 35.0, step)
-    w = 2 * math.pi / period
-    x = 0.2 * (1 - np.cos(w * (t - phase)))
-    return Track(t, x, x, 0.2 * w * np.sin(w * (t - phase)), 0.2 * w**2 * np.cos(w * (t - phase)))
+    x, v, a = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
+    for amplitude, w in ((0.2, 2 * math.pi / period), (0.03, 3.7 * 2 * math.pi / period)):
+        z = amplitude * np.exp(1j * w * (t - phase - delay)) / (1 + 1j * w * lag)
+        x += amplitude - z.real
+        v += -(1j * w * z).real
+        a += (w**2 * z).real
+    return Track(t, x, x, v, a)
 
 
-def _sample(patient: str, k: int, *, lag: float, gain: float, peak_gain: float, offset: float = 0.0) -> Instrumented:
-    """A trial whose camera track lags the sled by ``lag`` and reads ``1 / gain`` of its travel."""
+def _sample(
+    patient: str, k: int, *, lag: float, gain: float, peak_gain: float, offset: float = 0.0, tissue_s: float = 0.0
+) -> Instrumented:
+    """A trial whose camera reads ``1 / gain`` of the sled's travel, ``lag`` late, through a lag of ``tissue_s``."""
     mass, weight = 60.0 + 5 * k, 20.0 + 3 * k
     sled = _push_track(2.0 + 0.1 * k, 0.3 * k)
-    camera = _push_track(2.0 + 0.1 * k, 0.3 * k + lag)
+    camera = _push_track(2.0 + 0.1 * k, 0.3 * k, delay=lag, lag=tissue_s)
     camera = Track(camera.time_s, *(v / gain for v in (camera.displacement_m, camera.smoothed_m,
                                                         camera.velocity_mps, camera.acceleration_mps2)))  # fmt: skip
     force = machine_force(
@@ -62,13 +74,50 @@ def test_it_recovers_a_known_lag_gain_and_peak_model_from_the_other_patients() -
         _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(4) for k in range(3)
     ]
     fitted = leave_one_patient_out(samples, {"P0", "P1", "P2", "P3"})
-    for machine in fitted.values():
-        # Exact data on a 50-ms grid: the lag to the cross-correlation's refinement (1 ms), the
-        # gain to the interpolation of the advanced track (0.5 %).
-        assert machine.track_lag_s == pytest.approx(0.06, abs=0.002)
+    for patient, machine in fitted.items():
+        # A 60-ms delay of a track on a 50-ms grid: read late by linear interpolation, or read at a
+        # grid point and led by the rest, which the least squares finds a little better. Either
+        # way the delay at low frequencies (delay plus lead) is 60 ms, to the 5-ms grid, and the
+        # corrected track is the sled's to the interpolation's error, h^2 / 8 max|x''|.
+        assert machine.track_lag_s + machine.track_lead_s == pytest.approx(0.06, abs=0.005)
         assert machine.track_gain == pytest.approx(1.0 / 0.9, rel=0.005)
+        for sample in (s for s in samples if s.patient == patient):
+            track = sample.track.corrected(
+                lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain
+            )
+            bound = 0.05**2 / 8 * np.max(np.abs(track.acceleration_mps2))
+            inner = slice(4, -4)  # the advance holds the track's last value at its end
+            assert_allclose(track.smoothed_m[inner], sample.displacement_m[inner], atol=bound)
         low, high = machine.peak_interval_log
         assert low <= 1e-9 and high >= -1e-9 and high - low < 0.1  # exact data: zero to round-off
+
+
+def test_it_tells_soft_tissue_that_lags_from_a_delay() -> None:
+    samples = [
+        _sample(f"P{p}", k, lag=0.0, gain=1.0 / 0.9, peak_gain=1.25, tissue_s=0.07) for p in range(4) for k in range(3)
+    ]
+    fitted = leave_one_patient_out(samples, {"P0", "P1", "P2", "P3"})
+    for machine in fitted.values():
+        # A first-order lag of 70 ms: no delay, the lead its time constant. The 50-ms grid's
+        # central difference of the acceleration is the only approximation (1 %).
+        assert machine.track_lag_s == pytest.approx(0.0, abs=1e-9)
+        assert machine.track_lead_s == pytest.approx(0.07, rel=0.01)
+        assert machine.track_gain == pytest.approx(1.0 / 0.9, rel=0.005)
+
+
+def test_the_lead_undoes_a_first_order_lag() -> None:
+    sled = _push_track(2.3, 0.4)
+    camera = _push_track(2.3, 0.4, lag=0.07).corrected(lead_s=0.07)
+    # Position and velocity exactly (the derivatives are analytic). The acceleration's lead takes
+    # the central difference of the acceleration on the 50-ms grid, whose error at frequency w is
+    # (w h)^2 / 6 of the jerk w^3 a: bounded by summing 0.07 x that over the two frequencies
+    # (amplitudes 0.2 and 0.03 m); the two ends are one-sided differences and are left out.
+    assert_allclose(camera.smoothed_m, sled.smoothed_m, atol=1e-12)
+    assert_allclose(camera.velocity_mps, sled.velocity_mps, atol=1e-12)
+    w = 2 * math.pi / 2.3
+    bound = 0.07 * sum(amp * (k * w) ** 3 * (k * w * 0.05) ** 2 / 6 for amp, k in ((0.2, 1.0), (0.03, 3.7)))
+    inner = slice(1, -1)
+    assert_allclose(camera.acceleration_mps2[inner], sled.acceleration_mps2[inner], atol=bound)
 
 
 def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() -> None:
@@ -77,7 +126,7 @@ def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() 
     ]
     machine = leave_one_patient_out(samples, {"P0"})["P0"]
     for sample in (s for s in samples if s.patient == "P0"):
-        track = sample.track.corrected(lag_s=machine.track_lag_s, gain=machine.track_gain)
+        track = sample.track.corrected(lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain)
         force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine,
                               patient_mass_kg=sample.patient_mass_kg, weight_mass_kg=sample.weight_mass_kg)  # fmt: skip
         rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from estimation import run_cohort, run_trial
@@ -78,23 +79,37 @@ def test_it_calibrates_leave_one_patient_out_and_says_so(results: dict[str, dict
     truth = json.loads((small_cohort / "ground_truth.json").read_text())["machine"]
     for params in fit["patients"].values():
         # Fitted from camera kinematics: the moving-mass fraction within 0.1 of the truth; the hips
-        # ride rigidly in this family, so the track needs no gain and no lag.
+        # ride rigidly in this family, so the track needs no gain and no delay at low frequencies
+        # (the lag plus the lead). The lead that remains, with a negative lag, lifts what the
+        # smoother flattened at the higher frequencies.
         assert params["moving_mass_fraction"] == pytest.approx(truth["moving_mass_fraction"], abs=0.1)
         assert params["track_gain"] == pytest.approx(1.0, abs=0.03)
-        assert abs(params["track_lag_s"]) < 0.02
+        assert abs(params["track_lag_s"] + params["track_lead_s"]) < 0.02
     assert results["paper"]["machine_fit"] is None
 
 
 def test_it_finds_the_hips_lag_and_gain_of_the_held_out_family(held_out: Path) -> None:
-    truth = json.loads((held_out / "ground_truth.json").read_text())
-    fit = run_cohort(held_out, method="default")["machine_fit"]["patients"]
-    for patient in truth["patients"]:
-        others = [p for p in truth["patients"] if p["id"] != patient["id"]]
+    truth = Truth.read(held_out)
+    _, trials = estimate_cohort(held_out, method="default")
+    fit = {t.patient: t.fitted for t in trials}
+    for patient in truth.document["patients"]:
+        others = [p for p in truth.document["patients"] if p["id"] != patient["id"]]
         lag = sum(p["hip_lag_s"] for p in others) / len(others)
-        gain = len(others) / sum(p["hip_gain"] for p in others)
-        # A first-order lag reads as a delay close to its time constant; 20 ms and 5 % of slack.
-        assert fit[patient["id"]]["track_lag_s"] == pytest.approx(lag, abs=0.02)
-        assert fit[patient["id"]]["track_gain"] == pytest.approx(gain, rel=0.05)
+        # At low frequencies a first-order lag is a delay of its time constant: the lag plus the
+        # lead; 20 ms of slack.
+        found = fit[patient["id"]]
+        assert found.track_lag_s + found.track_lead_s == pytest.approx(lag, abs=0.02)
+    # The hips travel 0.8-1.0 x the sled, and the tilting pelvis adds a little: the calibrated
+    # track's 5-95 % range is the sled's within 5 % on average (2.6 % at seed 11).
+    ratios = []
+    for trial in (t for t in trials if t.result is not None):
+        series = truth.series(str(trial.bundle.path.relative_to(held_out)))
+        time = np.asarray(trial.result["displacement"]["time_s"], dtype=float)
+        estimate = np.array([np.nan if v is None else v for v in trial.result["displacement"]["estimated_m"]])
+        low, high = np.nanpercentile(estimate, [5, 95])
+        true_low, true_high = np.percentile(np.interp(time, series[:, 0], series[:, 1]), [5, 95])
+        ratios.append((high - low) / (true_high - true_low))
+    assert np.mean(ratios) == pytest.approx(1.0, abs=0.05)
 
 
 def test_it_reports_trends_for_both_series(results: dict[str, dict]) -> None:

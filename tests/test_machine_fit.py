@@ -80,3 +80,11 @@ def test_a_stored_fit_applies_as_the_fitted_machine_does(fit) -> None:
     entered = Machine(name="entered", friction_n=0.0)
     assert with_fit(entered, fitted_fields(machine)) == with_fit(entered, machine)  # JSON round trip
     assert with_fit(entered, None) is entered
+
+
+def test_a_fit_stored_before_the_track_lead_existed_applies_without_one(fit) -> None:
+    stored = fitted_fields(fit.per_patient["P01"])
+    del stored["track_lead_s"]
+    applied = with_fit(Machine(name="entered"), stored)
+    assert applied.track_lead_s == 0.0
+    assert applied.track_lag_s == stored["track_lag_s"]

@@ -73,6 +73,12 @@ MACHINE_SCHEMA: dict[str, Any] = {
             "maximum": 0.5,
             "x-message": {"type": _FINITE["x-message"], "*": "must be between -0.5 and 0.5 s, got {value}"},
         },
+        "track_lead_s": {
+            **_NUMBER,
+            "minimum": 0.0,
+            "maximum": 0.5,
+            "x-message": {"type": _FINITE["x-message"], "*": "must be between 0 and 0.5 s, got {value}"},
+        },
         "track_gain": {
             **_NUMBER,
             "minimum": 0.5,
