@@ -81,6 +81,7 @@ def test_it_names_a_missing_column_and_a_bad_number() -> None:
         ("window_s", [10, 5], "window_s: must be"),
         ("joint", "nose", "joint: must be one of"),
         ("machine", {"r1_m": 0}, "machine.r1_m: must be positive"),
+        ("machine", {"track_lead_s": -0.01}, "machine.track_lead_s: must be between 0 and 0.5 s, got -0.01"),
         ("keypoints", "../x.csv", "leaves the bundle"),
         ("encoder", "missing.csv", "missing.csv: is named in trial.json but not in the bundle"),
     ],
