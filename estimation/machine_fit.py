@@ -51,7 +51,7 @@ def with_fit(machine: Machine, fitted: dict[str, Any] | Machine | None) -> Machi
     if isinstance(fitted, Machine):
         return replace(machine, **{k: getattr(fitted, k) for k in FITTED_FIELDS})
     # A fit stored before a field existed lacks it: the machine keeps its own value, the one that
-    # fit was made with (``track_lead_s`` came in 2026-12: no lead).
+    # fit was made with (``track_lead_s`` came in December 2026: no lead).
     values = {k: fitted[k] for k in FITTED_FIELDS if k in fitted}
     return replace(machine, **{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
