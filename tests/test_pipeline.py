@@ -102,9 +102,11 @@ def test_the_command_line_prints_json_and_exits_2_on_bad_input(small_cohort: Pat
 
 def test_repetition_counts_match_the_machines_count_on_most_trials(small_cohort: Path) -> None:
     truth = json.loads((small_cohort / "ground_truth.json").read_text())["trials"]
-    found = [(run_trial(small_cohort / rel)["reps"], truth[rel]["reps"]) for rel in list(truth)[:12]]
+    found = [(run_trial(small_cohort / rel)["reps"], truth[rel]["reps"]) for rel in truth]
     # The machine's rule on the true track; a stutter straddling the mean at 8 Hz is the usual miss.
-    assert np.mean([r["estimated"] == true for r, true in found]) >= 0.6
+    # All 50 trials, uncalibrated: 38 right (41 before the shared image motion was taken out; on
+    # the 505-test cohort 98.53 against 98.56 % right). The first 12 alone swung by one trial.
+    assert np.mean([r["estimated"] == true for r, true in found]) >= 0.7
     assert np.mean([abs(r["estimated"] - true) <= 1 for r, true in found]) == 1.0
     # The encoder's own count: its 55-Hz samples may miss a crossing that the true track makes.
     assert np.mean([r["measured"] == true for r, true in found]) >= 0.8

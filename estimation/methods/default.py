@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..calibrate import PEAK_EDGE_S
-from ..displacement import merge_rail_fits, rail_displacement
+from ..displacement import RailFit, merge_rail_fits, rail_displacement
 from ..force import machine_force
 from ..geometry import undistort_points
 from ..io import TrialData
@@ -28,6 +28,7 @@ from ..kinematics import (
 from ..machine import Machine
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
+from ..still_reference import still_joint_motion
 from .base import Method
 
 #: Half-width of the band around the mean that a crossing must clear, in standard errors of the
@@ -53,21 +54,24 @@ class DefaultMethod(Method):
 
         Fitting each hip on its own instead of their midpoint keeps the frames where one hip is
         missed and weights the far, noisier hip less (3.8 % instead of 4.0 % displacement NRMSE,
-        6.6 % instead of 6.9 % force NRMSE on 30 trials of the seed-2018 small cohort).
+        6.6 % instead of 6.9 % force NRMSE on 30 trials of the seed-2018 small cohort). The image
+        motion the views share (:mod:`~estimation.still_reference`, read off the working foot) is
+        taken out of the keypoints when the views then agree better: a lower median reprojection
+        residual over every observation of the fits.
         """
         cameras = data.cameras
         joints = ("hip_left", "hip_right") if data.trial.joint == "hip_mid" else (data.trial.joint,)
-        fits, fitted, best = [], [], 0
-        for joint in joints:
-            pixels, conf = joint_pixels(data, joint)
-            count = stereo_frames(pixels, conf)
-            best = max(best, count)
-            if count >= MIN_FRAMES:
-                normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
-                fits.append(rail_displacement(cameras, normalised, conf))
-                fitted.append(joint)
-        if not fits:
+        observed = {joint: joint_pixels(data, joint) for joint in joints}
+        best = max(stereo_frames(*observed[joint]) for joint in joints)
+        fitted = [joint for joint in joints if stereo_frames(*observed[joint]) >= MIN_FRAMES]
+        if not fitted:
             raise too_few_frames(data, best)
+        fits = self._rail_fits(cameras, {joint: observed[joint] for joint in fitted})
+        shared = self._shared_motion(data, observed[fitted[0]][0])
+        if shared is not None:
+            steadied = self._rail_fits(cameras, {j: (observed[j][0] - shared, observed[j][1]) for j in fitted})
+            if _median_residual(steadied) < _median_residual(fits):
+                fits = steadied
         position, information = merge_rail_fits(fits)
         times = data.keypoints.times
         track = spline_track(times, position, information, window=window, zero_at=float(times[0]))
@@ -79,6 +83,23 @@ class DefaultMethod(Method):
             "trajectories": trajectories(times, {j: f.points for j, f in zip(fitted, fits, strict=True)}),
         }
         return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry)
+
+    @staticmethod
+    def _rail_fits(cameras: list, observed: dict[str, tuple[np.ndarray, np.ndarray]]) -> list[RailFit]:
+        fits = []
+        for pixels, conf in observed.values():
+            normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
+            fits.append(rail_displacement(cameras, normalised, conf))
+        return fits
+
+    @staticmethod
+    def _shared_motion(data: TrialData, tracked: np.ndarray) -> np.ndarray | None:
+        """The views' shared image motion from the working foot, unless the foot is the tracked joint."""
+        foot = f"ankle_{data.trial.leg}"
+        if data.trial.joint == foot:
+            return None
+        still, _ = joint_pixels(data, foot)
+        return still_joint_motion(data.keypoints.times, still, tracked)
 
     def force(self, track: Track, *, machine: Machine, patient_mass_kg: float, weight_mass_kg: float) -> np.ndarray:
         return machine_force(
@@ -95,3 +116,8 @@ class DefaultMethod(Method):
             return 0
         band = max(COUNT_BAND_SE * track.standard_error_m, COUNT_BAND_MIN_M)
         return count_repetitions(track.smoothed_m, hysteresis_m=band)
+
+
+def _median_residual(fits: list[RailFit]) -> float:
+    """Median reprojection residual (px) over every observation of the fits, inliers or not."""
+    return float(np.nanmedian(np.concatenate([f.residual_px.ravel() for f in fits])))

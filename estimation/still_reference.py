@@ -1,0 +1,87 @@
+"""Image motion that a view's keypoints share, read off the working foot, which stands still on the foot plate.
+
+A camera that sways on its tripod, a zoom or rolling-shutter wobble, or a detector whose output
+shifts with the whole image moves every keypoint of a view together, slowly, and the hips' track
+with them: the smoother keeps what is slow. On the leg press the working foot rests on the fixed
+foot plate while the seat carries the hips, so the foot's own image motion is that shared motion
+plus its noise. :func:`still_joint_motion` reads it off the foot, per view, as a running median of
+the foot's deviation from its median position; the caller subtracts it from the tracked joint
+only where the views then agree better (:mod:`estimation.methods.default`), so a rig without
+shared motion, whose foot would only add noise, keeps its track.
+
+A foot that moves with the hips is no reference: a heel that lifts with the push, or a detector
+that places the ankle by the knee's angle. A view whose foot motion correlates with the tracked
+joint's own motion by more than :data:`MAX_MOTION_CORRELATION` gives none.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+#: Width of the running median (s). Chosen on the tuning family's 505-test cohort at 8 Hz among
+#: 0.5, 1, 2 and 4 s (docs/methods.md): shared motion slower than this is followed, a single
+#: mis-detected foot is not.
+WINDOW_S = 0.5
+#: A foot whose motion follows the tracked joint's this closely (absolute correlation, along
+#: the joint's main direction of travel in the image) is moving, not still.
+MAX_MOTION_CORRELATION = 0.5
+#: Fewest frames with the foot seen, per view, to read its motion.
+MIN_FRAMES = 10
+
+
+def still_joint_motion(
+    times: np.ndarray, still: np.ndarray, tracked: np.ndarray, *, window_s: float = WINDOW_S
+) -> np.ndarray | None:
+    """The image motion shared by a view's keypoints, per view, from a joint that stands still.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        Frame times (s), increasing.
+    still : ndarray, shape (n_views, n, 2)
+        Pixels of the joint that stands still in the world (the working foot's ankle); ``nan``
+        where missed.
+    tracked : ndarray, shape (n_views, n, 2)
+        Pixels of the joint whose track is wanted, for the check that the still joint does not
+        move with it.
+    window_s : float
+        Width of the running median.
+
+    Returns
+    -------
+    ndarray, shape (n_views, n, 2), or None
+        The shared motion to subtract from every keypoint of each view, in pixels; ``None`` when
+        some view saw the still joint in fewer than :data:`MIN_FRAMES` frames, or it moves with
+        the tracked joint.
+    """
+    times = np.asarray(times, dtype=float)
+    if still.shape != tracked.shape or still.ndim != 3 or still.shape[1] != times.size or still.shape[2] != 2:
+        raise ValueError(f"still {still.shape} and tracked {tracked.shape} must both be (n_views, {times.size}, 2)")
+    if times.size < 2:
+        return None
+    width = max(round(window_s / float(np.median(np.diff(times)))), 1) | 1
+    motion = np.zeros(still.shape)
+    for view, (foot, joint) in enumerate(zip(still, tracked, strict=True)):
+        seen = np.all(np.isfinite(foot), axis=1)
+        if seen.sum() < MIN_FRAMES:
+            return None
+        deviation = foot - np.median(foot[seen], axis=0)
+        filled = np.column_stack([np.interp(times, times[seen], deviation[seen, k]) for k in range(2)])
+        motion[view] = median_filter(filled, size=(width, 1), mode="nearest")
+        if _moves_with(motion[view], joint):
+            return None
+    return motion
+
+
+def _moves_with(motion: np.ndarray, joint: np.ndarray) -> bool:
+    """Whether ``motion`` correlates with the joint's travel along its first principal direction."""
+    seen = np.all(np.isfinite(joint), axis=1)
+    if seen.sum() < MIN_FRAMES:
+        return False
+    centred = joint[seen] - joint[seen].mean(axis=0)
+    direction = np.linalg.svd(centred, full_matrices=False)[2][0]
+    travel, along = centred @ direction, motion[seen] @ direction
+    if np.std(along) == 0 or np.std(travel) == 0:
+        return False
+    return abs(float(np.corrcoef(travel, along)[0, 1])) > MAX_MOTION_CORRELATION
