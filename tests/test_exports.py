@@ -174,8 +174,16 @@ def test_it_exports_a_trial_as_c3d_with_its_sensors(clinic_world, two_weeks, sma
     frames = trial.current_run.document()["geometry"]["trajectories"]["hip_left"]
     missing = sum(p is None for p in frames) / len(frames)
     assert np.isfinite(hips).all(axis=1).mean() >= 1 - 2 * missing - 0.02  # a missing frame blanks its two gaps
+    # Each exported point is the stored frames' linear interpolation at its time: 0.1 mm rounding
+    # and float32 millimetres. (Medians of the two disagreed by 3 cm in depth, whose noise is tens
+    # of centimetres, once the hips' pixels were steadied: the check now compares point by point.)
+    times = np.asarray(trial.current_run.document()["geometry"]["trajectories"]["time_s"])
+    seen = np.array([p is not None for p in frames])
     stored = np.array([p for p in frames if p], dtype=float)
-    assert_allclose(np.nanmedian(hips, axis=0), np.median(stored, axis=0), atol=0.02)
+    point_times = start + np.arange(hips.shape[0]) / parameters["POINT"]["RATE"]["value"][0]
+    expected = np.column_stack([np.interp(point_times, times[seen], stored[:, k]) for k in range(3)])
+    exported = np.all(np.isfinite(hips), axis=1)
+    assert_allclose(hips[exported], expected[exported], atol=1e-3)
 
 
 def test_a_trial_without_results_has_no_c3d(clinic_world, trial_bundle) -> None:
