@@ -25,6 +25,8 @@ class TrackEstimate:
     reprojection_rmse_px: float | None
     #: The joint's 3-D cloud and the fitted PCA plane (paper) or rail line (default), for the trial page.
     geometry: dict[str, Any] | None
+    #: RMS (px) of the image motion the views shared, where it was taken out of the keypoints.
+    shared_motion_px: float | None = None
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,7 @@ class Kinematics:
     knee_angle_deg: np.ndarray | None
     frame_times: np.ndarray
     geometry: dict[str, Any] | None = None
+    shared_motion_px: float | None = None
 
 
 def trial_window(data: TrialData) -> tuple[float, float]:

@@ -47,6 +47,7 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
         knee_angle_deg=knee_angles(data),
         frame_times=times,
         geometry=estimate.geometry,
+        shared_motion_px=estimate.shared_motion_px,
     )
 
 

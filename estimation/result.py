@@ -216,7 +216,8 @@ def build_result(
             "frames_used": kin.frames_used,
             "reprojection_rmse_px": kin.reprojection_rmse_px,
         }
-        | ({"warnings": list(data.keypoints.notes)} if data.keypoints.notes else {}),
+        | ({"warnings": list(data.keypoints.notes)} if data.keypoints.notes else {})
+        | ({"shared_image_motion_px": kin.shared_motion_px} if kin.shared_motion_px is not None else {}),
         "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
         "geometry": kin.geometry,

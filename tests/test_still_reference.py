@@ -76,24 +76,31 @@ def _swayed(bundle: Path, out: Path, view: str) -> Path:
     return out
 
 
-def _error_against_truth(bundle: Path, truth: Truth, relative: str) -> float:
-    """RMS of the camera-only track against the true sled, as a share of the true travel."""
-    track = estimate_kinematics(load_bundle(bundle)).track
+def _error_against_truth(bundle: Path, truth: Truth, relative: str) -> tuple[float, float | None]:
+    """RMS of the camera-only track against the true sled, as a share of the true travel; the motion taken out."""
+    kinematics = estimate_kinematics(load_bundle(bundle))
     series = truth.series(relative)
-    true = np.interp(track.time_s, series[:, 0], series[:, 1])
-    return float(np.sqrt(np.mean((track.smoothed_m - true) ** 2)) / np.ptp(true))
+    true = np.interp(kinematics.track.time_s, series[:, 0], series[:, 1])
+    error = float(np.sqrt(np.mean((kinematics.track.smoothed_m - true) ** 2)) / np.ptp(true))
+    return error, kinematics.shared_motion_px
 
 
 def test_a_swaying_camera_costs_the_track_little(tmp_path: Path) -> None:
     generate_cohort(tmp_path / "cohort", seed=5, spec=CohortSpec.small(), family="tuning")
     truth = Truth.read(tmp_path / "cohort")
     bundles = sorted((tmp_path / "cohort").glob("P01/week0*/*"))[:12]
-    steady, swayed = [], []
+    steady, swayed, reported = [], [], []
     for k, bundle in enumerate(bundles):
         relative = str(bundle.relative_to(tmp_path / "cohort"))
-        steady.append(_error_against_truth(bundle, truth, relative))
-        swayed.append(_error_against_truth(_swayed(bundle, tmp_path / f"swayed{k}", "left"), truth, relative))
+        steady.append(_error_against_truth(bundle, truth, relative)[0])
+        error, removed = _error_against_truth(_swayed(bundle, tmp_path / f"swayed{k}", "left"), truth, relative)
+        swayed.append(error)
+        reported.append(removed)
     # Over these 12 trials the track misses the sled by 3.4 % of the travel; with one view swaying
     # 6 px, 3.9 % (5.3 % when the sway is left in). The foot's own noise through the running
     # median (about 2 px a view here) is what remains. One point of slack.
     assert np.mean(swayed) < np.mean(steady) + 0.01
+    # The result says so: the sway's RMS over the two views is 3.4 px (4.7 px in the swaying one),
+    # plus the simulator's own drift and the foot's noise: 3.9-4.6 px in these 12 trials.
+    removed = [r for r in reported if r is not None]
+    assert len(removed) >= 10 and 3.0 < np.mean(removed) < 6.0

@@ -67,11 +67,11 @@ class DefaultMethod(Method):
         if not fitted:
             raise too_few_frames(data, best)
         fits = self._rail_fits(cameras, {joint: observed[joint] for joint in fitted})
-        shared = self._shared_motion(data, observed[fitted[0]][0])
+        shared, removed = self._shared_motion(data, observed[fitted[0]][0]), None
         if shared is not None:
             steadied = self._rail_fits(cameras, {j: (observed[j][0] - shared, observed[j][1]) for j in fitted})
             if _median_residual(steadied) < _median_residual(fits):
-                fits = steadied
+                fits, removed = steadied, round(float(np.sqrt(np.mean(np.sum(shared**2, axis=2)))), 2)
         position, information = merge_rail_fits(fits)
         times = data.keypoints.times
         track = spline_track(times, position, information, window=window, zero_at=float(times[0]))
@@ -82,7 +82,7 @@ class DefaultMethod(Method):
             "line": {"origin_m": fits[0].origin.round(4).tolist(), "direction": fits[0].direction.round(6).tolist()},
             "trajectories": trajectories(times, {j: f.points for j, f in zip(fitted, fits, strict=True)}),
         }
-        return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry)
+        return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry, removed)
 
     @staticmethod
     def _rail_fits(cameras: list, observed: dict[str, tuple[np.ndarray, np.ndarray]]) -> list[RailFit]:
