@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import median_filter
 
+from .displacement import first_principal_axis
+
 #: Width of the running median (s). Chosen on the tuning family's 505-test cohort at 8 Hz among
 #: 0.5, 1, 2 and 4 s (docs/methods.md): shared motion slower than this is followed, a single
 #: mis-detected foot is not.
@@ -79,9 +81,8 @@ def _moves_with(motion: np.ndarray, joint: np.ndarray) -> bool:
     seen = np.all(np.isfinite(joint), axis=1)
     if seen.sum() < MIN_FRAMES:
         return False
-    centred = joint[seen] - joint[seen].mean(axis=0)
-    direction = np.linalg.svd(centred, full_matrices=False)[2][0]
-    travel, along = centred @ direction, motion[seen] @ direction
+    centre, direction = first_principal_axis(joint[seen])
+    travel, along = (joint[seen] - centre) @ direction, motion[seen] @ direction
     if np.std(along) == 0 or np.std(travel) == 0:
         return False
     return abs(float(np.corrcoef(travel, along)[0, 1])) > MAX_MOTION_CORRELATION

@@ -62,10 +62,10 @@ class DefaultMethod(Method):
         cameras = data.cameras
         joints = ("hip_left", "hip_right") if data.trial.joint == "hip_mid" else (data.trial.joint,)
         observed = {joint: joint_pixels(data, joint) for joint in joints}
-        best = max(stereo_frames(*observed[joint]) for joint in joints)
-        fitted = [joint for joint in joints if stereo_frames(*observed[joint]) >= MIN_FRAMES]
+        frames = {joint: stereo_frames(*observed[joint]) for joint in joints}
+        fitted = [joint for joint in joints if frames[joint] >= MIN_FRAMES]
         if not fitted:
-            raise too_few_frames(data, best)
+            raise too_few_frames(data, max(frames.values()))
         fits = self._rail_fits(cameras, {joint: observed[joint] for joint in fitted})
         shared, removed = self._shared_motion(data, observed[fitted[0]][0]), None
         if shared is not None:
