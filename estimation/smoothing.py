@@ -24,6 +24,7 @@ from scipy.interpolate import BSpline
 from scipy.linalg import cho_factor, cho_solve, eigh
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import minimize_scalar
+from scipy.sparse import csr_matrix
 from scipy.stats import median_abs_deviation
 
 from .robust import tukey_weights
@@ -164,7 +165,9 @@ def spline_track(
     degrees of freedom inflated by :data:`GCV_GAMMA`, frames
     weighted by their Fisher information, then Tukey-biweight reweighting at that penalty.
     A third-order penalty leaves constant acceleration unpenalised, so the second
-    derivative (force) is not flattened towards zero.
+    derivative (force) is not flattened towards zero. The same freedom lets the acceleration
+    wander near the ends, where few frames pin the curve: there it is shrunk towards zero by
+    :func:`_edge_shrinkage`.
 
     Parameters
     ----------
@@ -186,7 +189,8 @@ def spline_track(
     -------
     Track
         ``displacement_m`` and ``smoothed_m`` are both the spline (it is the estimate);
-        ``standard_error_m`` its typical standard error.
+        ``standard_error_m`` its typical standard error; ``acceleration_mps2`` the spline's
+        second derivative after :func:`_edge_shrinkage`.
     """
     ok = np.isfinite(position) & (information > 0)
     t, y = times[ok], position[ok]
@@ -198,13 +202,13 @@ def spline_track(
     penalty = _penalty(basis.shape[1], penalty_order)
     coefficients, lam, dof = _gcv_solve(basis, y, w, penalty)
     scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
+    factor = None
     for _ in range(robust_rounds):
         standardised = (y - basis @ coefficients) * np.sqrt(w)
         scale = median_abs_deviation(standardised, scale="normal") + 1e-12
         robust = w * tukey_weights(standardised / scale)
-        lhs = basis.T @ (basis * robust[:, None]) + lam * penalty
-        lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
-        coefficients = cho_solve(cho_factor(lhs), basis.T @ (robust * y))
+        factor = _normal_factor(basis, robust, lam * penalty)
+        coefficients = cho_solve(factor, basis.T @ (robust * y))
     spline = BSpline(knots, coefficients, 3, extrapolate=True)
     grid = uniform_grid(window[0], window[1], step_s)
     # The protocol starts at rest: the first half second's mean is steadier than the
@@ -212,4 +216,39 @@ def spline_track(
     zero = float(np.mean(spline(np.linspace(zero_at, zero_at + 0.5, 11)))) if zero_at is not None else 0.0
     value = spline(grid) - zero
     error = float(scale * np.sqrt(dof / y.size))
-    return Track(grid, value, value, spline.derivative(1)(grid), spline.derivative(2)(grid), error)
+    # The acceleration's posterior variance: the coefficients' covariance scale^2 (B^T W B + lam P)^-1
+    # (Wahba 1983) read through each basis function's second derivative at the grid (four of them
+    # are non-zero at any time, hence the sparse product).
+    covariance = cho_solve(factor or _normal_factor(basis, w, lam * penalty), np.eye(coefficients.size))
+    second = csr_matrix(BSpline(knots, np.eye(coefficients.size), 3).derivative(2)(grid))
+    variance = scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
+    acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
+    return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
+
+
+def _normal_factor(basis: np.ndarray, weights: np.ndarray, penalty: np.ndarray) -> tuple:
+    """Cholesky factor of ``B^T W B + penalty``, with a trace-relative ridge of 1e-9 for rank safety."""
+    lhs = basis.T @ (basis * weights[:, None]) + penalty
+    lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
+    return cho_factor(lhs)
+
+
+def _edge_shrinkage(acceleration: np.ndarray, variance: np.ndarray) -> np.ndarray:
+    """The acceleration shrunk towards zero where its posterior variance exceeds the window's median.
+
+    Near the ends of the recording a few frames pin the spline, and the third-order penalty
+    leaves the acceleration's level free, so the estimate's variance ``v(t)`` there is several
+    times its median ``m`` over the window. A sled that stays on its rail accelerates about zero
+    on average; with ``S`` the acceleration's variance over the window less ``m``, each sample is
+    weighted by ``(S + m) / (S + v(t))`` (at most 1): the Wiener weight of a zero-mean signal against
+    the variance the estimate has beyond the typical sample (Wiener 1949; the empirical-Bayes
+    reading of James & Stein 1961). Where ``v(t) <= m`` nothing changes. On the tuning family's
+    505-test cohort at 8 Hz the first and last 0.5 s held 12 % of the force's squared error in
+    3 % of its samples; the shrinkage raised force accuracy from 93.62 to 93.98 % there and from
+    92.53 to 92.77 % on the held-out family (``docs/methods.md``).
+    """
+    typical = float(np.median(variance))
+    signal = max(float(np.mean(acceleration**2)) - typical, 0.0)
+    if signal + typical <= 0.0:
+        return acceleration
+    return acceleration * np.minimum(1.0, (signal + typical) / (signal + variance))
