@@ -24,7 +24,7 @@ from scipy.interpolate import BSpline
 from scipy.linalg import cho_factor, cho_solve, eigh
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import minimize_scalar
-from scipy.sparse import csr_matrix
+from scipy.sparse import csr_array
 from scipy.stats import median_abs_deviation
 
 from .robust import tukey_weights
@@ -217,10 +217,12 @@ def spline_track(
     value = spline(grid) - zero
     error = float(scale * np.sqrt(dof / y.size))
     # The acceleration's posterior variance: the coefficients' covariance scale^2 (B^T W B + lam P)^-1
-    # (Wahba 1983) read through each basis function's second derivative at the grid (four of them
-    # are non-zero at any time, hence the sparse product).
+    # (Wahba 1983) read through each basis function's second derivative at the grid. Those second
+    # derivatives are linear B-splines, four of them non-zero at any time: a sparse design matrix.
     covariance = cho_solve(factor or _normal_factor(basis, w, lam * penalty), np.eye(coefficients.size))
-    second = csr_matrix(BSpline(knots, np.eye(coefficients.size), 3).derivative(2)(grid))
+    curvature = BSpline(knots, np.eye(coefficients.size), 3).derivative(2)
+    count = curvature.t.size - curvature.k - 1
+    second = BSpline.design_matrix(grid, curvature.t, curvature.k, extrapolate=True) @ csr_array(curvature.c[:count])
     variance = scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
     acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
     return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
