@@ -91,6 +91,10 @@ class RailFit:
     residual_px: np.ndarray
     points: np.ndarray
 
+    def position_along(self, direction: np.ndarray) -> np.ndarray:
+        """``position`` signed along ``direction``: two fits of one rail may point either way."""
+        return self.position if self.direction @ direction >= 0 else -self.position
+
 
 def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Line through points by PCA, twice trimming points beyond 3.5 robust sigmas.
@@ -238,7 +242,7 @@ def merge_rail_fits(fits: list[RailFit]) -> tuple[np.ndarray, np.ndarray]:
     shifted, weights = [], []
     for fit in fits:
         # Every keypoint rides the same rail: one direction for all.
-        position = fit.position if fit.direction @ fits[0].direction >= 0 else -fit.position
+        position = fit.position_along(fits[0].direction)
         offset = np.nanmedian(position - reference) if fit is not fits[0] else 0.0
         position = position - (offset if np.isfinite(offset) else 0.0)
         usable = np.isfinite(position) & (fit.information > 0)

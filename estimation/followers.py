@@ -52,7 +52,7 @@ def follows_track(
     slope_range, min_correlation : keyword-only
         The acceptance limits (module constants; ``docs/methods.md`` says where they come from).
     """
-    own = fit.position if fit.direction @ direction >= 0 else -fit.position
+    own = fit.position_along(direction)
     both = np.isfinite(own) & np.isfinite(position)
     if both.sum() < 3:
         return False
@@ -108,7 +108,7 @@ def follower_on_track(
         return None
     if not follows_track(fit, position, direction):
         return None
-    own = fit.position if fit.direction @ direction >= 0 else -fit.position
+    own = fit.position_along(direction)
     difference = own - position
     seen = np.isfinite(difference)
     frames = np.arange(difference.size)
