@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.stats import rayleigh
 
-from .geometry import triangulate_dlt
+from .geometry import project_points, triangulate_dlt
 from .io.calibration import Camera
 from .robust import tukey_weights
 
@@ -94,6 +94,33 @@ class RailFit:
     def position_along(self, direction: np.ndarray) -> np.ndarray:
         """``position`` signed along ``direction``: two fits of one rail may point either way."""
         return self.position if self.direction @ direction >= 0 else -self.position
+
+    def pixel_residuals(self, cameras: list[Camera], pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each inlier observation less the fitted point's projection, and the image direction square to the rail.
+
+        Parameters
+        ----------
+        cameras : list of Camera
+            The views the fit was made from, in its order.
+        pixels : ndarray, shape (n_views, n, 2)
+            The raw pixels the fit was made from.
+
+        Returns
+        -------
+        residual, across : ndarray, shape (n_views, n, 2)
+            ``nan`` for outliers, missed observations and frames without a position; ``across`` is
+            the unit normal of the rail's projection at the fitted point.
+        """
+        world = self.origin + np.outer(self.position, self.direction)
+        residual, across = np.full(pixels.shape, np.nan), np.full(pixels.shape, np.nan)
+        for view, camera in enumerate(cameras):
+            predicted = project_points(camera, world)
+            ahead = project_points(camera, world + 0.01 * self.direction) - predicted
+            length = np.linalg.norm(ahead, axis=1, keepdims=True)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                across[view] = np.column_stack([-ahead[:, 1], ahead[:, 0]]) / length
+            residual[view] = np.where(self.inliers[view][:, None], pixels[view] - predicted, np.nan)
+        return residual, across
 
 
 def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,11 @@ shared motion, whose foot would only add noise, keeps its track.
 A foot that moves with the hips is no reference: a heel that lifts with the push, or a detector
 that places the ankle by the knee's angle. A view whose foot motion correlates with the tracked
 joint's own motion by more than :data:`MAX_MOTION_CORRELATION` gives none.
+
+Some of the shared motion is fast: a top-down detector places every keypoint within a person box
+that itself jitters from frame to frame. The running median leaves that part in the foot's
+remainder, mixed with the foot's own noise; :func:`shared_jitter` takes out of each view the share
+of that remainder the tracked joints have in common with it, measured on the trial itself.
 """
 
 from __future__ import annotations
@@ -74,6 +79,55 @@ def still_joint_motion(
         if _moves_with(motion[view], joint):
             return None
     return motion
+
+
+def shared_jitter(
+    still: np.ndarray, motion: np.ndarray, residuals: list[np.ndarray], across: list[np.ndarray]
+) -> np.ndarray:
+    """The still joint's frame-to-frame motion, per view, as far as the tracked joints share it.
+
+    What the running median (:func:`still_joint_motion`) leaves of the still joint's deviation is
+    its fast motion ``f``: per-frame jitter the view's keypoints share plus the joint's own noise.
+    The share ``g`` is the least-squares gain of the tracked joints' residuals from their fitted
+    track on ``f``, both read across the track's image direction: there the fit absorbs nothing
+    of either, so ``g`` estimates ``cov(shared, f) / var(f)``, the Wiener gain of the shared part
+    given ``f`` (clipped to 0..1). A view whose joints share none of the foot's jitter gets ``g``
+    near 0 and keeps its keypoints.
+
+    Parameters
+    ----------
+    still : ndarray, shape (n_views, n, 2)
+        Pixels of the still joint (``nan`` where missed).
+    motion : ndarray, shape (n_views, n, 2)
+        Its slow motion, :func:`still_joint_motion`'s output.
+    residuals : list of ndarray, shape (n_views, n, 2)
+        Each tracked joint's pixel residual from its fitted track (observed less predicted, with
+        ``motion`` already taken out), ``nan`` for observations not to use.
+    across : list of ndarray, shape (n_views, n, 2)
+        Unit image directions square to each joint's track at each observation.
+
+    Returns
+    -------
+    ndarray, shape (n_views, n, 2)
+        ``g f`` per view, 0 where the still joint was missed: to take out with ``motion``.
+    """
+    if still.shape != motion.shape or len(residuals) != len(across):
+        raise ValueError(f"still {still.shape} and motion {motion.shape} must match, one direction per residual")
+    jitter = np.zeros(still.shape)
+    for view in range(still.shape[0]):
+        seen = np.all(np.isfinite(still[view]), axis=1)
+        if not seen.any():
+            continue
+        fast = still[view] - np.median(still[view][seen], axis=0) - motion[view]
+        shared = own = 0.0
+        for residual, normal in zip(residuals, across, strict=True):
+            r, f = np.sum(residual[view] * normal[view], axis=1), np.sum(fast * normal[view], axis=1)
+            both = np.isfinite(r) & np.isfinite(f)
+            shared += float(r[both] @ f[both])
+            own += float(f[both] @ f[both])
+        gain = float(np.clip(shared / own, 0.0, 1.0)) if own > 0 else 0.0
+        jitter[view] = gain * np.where(seen[:, None], fast, 0.0)
+    return jitter
 
 
 def _moves_with(motion: np.ndarray, joint: np.ndarray) -> bool:

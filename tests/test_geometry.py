@@ -158,6 +158,31 @@ def test_it_recovers_rail_displacement_from_noisy_views() -> None:
     assert not fit.inliers[0, 5::25].any()
 
 
+def test_it_gives_each_observations_residual_and_the_direction_across_the_rail() -> None:
+    rng = np.random.default_rng(16)
+    cams = make_rig()
+    n = 200
+    s = 0.2 * (1 - np.cos(np.linspace(0, 8 * np.pi, n)))
+    world = np.array([-0.3, 0.3, 4.0]) + np.outer(s, [-0.96, -0.26, 0.0])
+    exact = np.stack([project_points(c, world) for c in cams])
+    fit = rail_displacement(
+        cams, np.stack([undistort_points(c, p) for c, p in zip(cams, exact, strict=True)]), np.full((2, n), 0.9)
+    )
+    residual, across = fit.pixel_residuals(cams, exact)
+    # Exact projections sit on the fitted line but for its depth slope: the line is taken square
+    # to the mean viewing ray (rail_displacement), which moves this rail's image by up to 0.06 px.
+    assert_allclose(residual, 0.0, atol=0.1)
+    assert_allclose(np.linalg.norm(across, axis=2), 1.0, rtol=1e-9)
+    along = np.gradient(exact, axis=1)
+    moving = np.linalg.norm(along, axis=2) > 1e-3
+    # Square to the image of the rail wherever the hip moves (finite differences: 1e-3 of a unit).
+    assert_allclose(np.sum(across * along, axis=2)[moving] / np.linalg.norm(along, axis=2)[moving], 0.0, atol=1e-3)
+    # Observations moved off the fitted points read back as their residuals, the same 0.1 px apart.
+    offset = rng.normal(0, 3.0, exact.shape)
+    moved, _ = fit.pixel_residuals(cams, exact + offset)
+    assert_allclose(moved, offset, atol=0.1)
+
+
 def test_merge_puts_both_hips_on_one_direction_and_origin() -> None:
     s = 0.2 * (1 - np.cos(np.linspace(0, 6 * np.pi, 60)))
     d = np.array([-0.96, -0.26, 0.0])

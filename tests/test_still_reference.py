@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from estimation import estimate_kinematics, load_bundle
-from estimation.still_reference import still_joint_motion
+from estimation.methods import default
+from estimation.still_reference import shared_jitter, still_joint_motion
 from estimation.tools.truth import Truth
 from synth import CohortSpec, generate_cohort
 
@@ -57,6 +58,56 @@ def test_a_foot_seen_in_too_few_frames_gives_no_reference() -> None:
 def test_it_refuses_arrays_of_different_shapes() -> None:
     with pytest.raises(ValueError, match=r"must both be \(n_views, 280, 2\)"):
         still_joint_motion(TIMES, np.zeros((2, TIMES.size, 2)), np.zeros((1, TIMES.size, 2)))
+
+
+def _jittered_view(rng: np.random.Generator, n: int, shared_px: float, own_px: float) -> tuple[np.ndarray, ...]:
+    """A still foot and a hip's residuals across its track (image y) that share per-frame jitter.
+
+    Both carry the same jitter of ``shared_px`` per axis and their own of ``own_px``; the foot
+    has no slow motion, so its motion is zero.
+    """
+    shared = rng.normal(0, shared_px, (n, 2))
+    foot = np.array([820.0, 610.0]) + shared + rng.normal(0, own_px, (n, 2))
+    residual = shared + rng.normal(0, own_px, (n, 2))
+    across = np.broadcast_to([0.0, 1.0], (n, 2))
+    return foot[None], np.zeros((1, n, 2)), residual[None], across[None]
+
+
+def test_it_takes_out_the_jitter_a_view_shares_with_the_foot() -> None:
+    foot, motion, residual, across = _jittered_view(np.random.default_rng(3), 4000, 1.5, 1.5)
+    jitter = shared_jitter(foot, motion, [residual], [across])
+    fast = foot[0] - np.median(foot[0], axis=0)
+    # The Wiener gain of the shared part given the foot is 1.5^2 / (1.5^2 + 1.5^2) = 0.5; over
+    # 4000 frames the least-squares gain has a standard error of about 0.014: 0.05 is 3.5 of them.
+    gain = np.median(jitter[0] / fast)
+    assert_allclose(jitter[0], gain * fast, rtol=1e-9)
+    assert abs(gain - 0.5) < 0.05
+    # What remains of the hip's residual is its own noise and half the shared jitter less half
+    # the foot's own: variance 1.5^2 (1 + 1/4 + 1/4) = 3.4 against 4.5 before.
+    left = residual[0] - jitter[0]
+    assert np.var(left[:, 1]) < 0.8 * np.var(residual[0][:, 1])
+
+
+def test_a_view_whose_joints_share_nothing_with_the_foot_keeps_them() -> None:
+    foot, motion, residual, across = _jittered_view(np.random.default_rng(4), 4000, 0.0, 1.5)
+    jitter = shared_jitter(foot, motion, [residual], [across])
+    # The gain's estimate is 0 +- 0.016 (clipped at 0): at most 0.05 of the foot's jitter moves the hip.
+    fast = foot[0] - np.median(foot[0], axis=0)
+    assert np.all(np.abs(jitter[0]) <= 0.05 * np.abs(fast) + 1e-12)
+
+
+def test_frames_without_the_foot_take_nothing_out() -> None:
+    foot, motion, residual, across = _jittered_view(np.random.default_rng(5), 400, 1.5, 1.5)
+    foot[0, ::7] = np.nan
+    jitter = shared_jitter(foot, motion, [residual], [across])
+    assert_array_equal(jitter[0, ::7], 0.0)
+    assert np.all(jitter[0, 1::7] != 0.0)
+
+
+def test_shared_jitter_refuses_a_motion_of_another_shape() -> None:
+    foot, motion, residual, across = _jittered_view(np.random.default_rng(6), 40, 1.5, 1.5)
+    with pytest.raises(ValueError, match="must match"):
+        shared_jitter(foot, motion[:, :20], [residual], [across])
 
 
 def _swayed(bundle: Path, out: Path, view: str) -> Path:
@@ -104,3 +155,46 @@ def test_a_swaying_camera_costs_the_track_little(tmp_path: Path) -> None:
     # plus the simulator's own drift and the foot's noise: 3.9-4.6 px in these 12 trials.
     removed = [r for r in reported if r is not None]
     assert len(removed) >= 10 and 3.0 < np.mean(removed) < 6.0
+
+
+def _shaken(bundle: Path, out: Path, rng: np.random.Generator, px: float) -> Path:
+    """A copy of ``bundle`` whose every view jitters as a whole: one ``px``-per-axis shift per view and frame."""
+    shutil.copytree(bundle, out)
+    path = out / "keypoints.csv"
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    shifts: dict[tuple[str, str], np.ndarray] = {}
+    for row in rows:
+        dx, dy = shifts.setdefault((row["view"], row["time_s"]), rng.normal(0, px, 2))
+        row["x_px"], row["y_px"] = f"{float(row['x_px']) + dx:.2f}", f"{float(row['y_px']) + dy:.2f}"
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return out
+
+
+def _acceleration_error(bundle: Path, truth: Truth, relative: str) -> float:
+    """RMS of the camera-only acceleration against the true sled's (m/s^2), from the truth's 50-Hz series."""
+    track = estimate_kinematics(load_bundle(bundle)).track
+    series = truth.series(relative)
+    true = np.gradient(np.gradient(series[:, 1], series[:, 0]), series[:, 0])
+    return float(np.sqrt(np.mean((track.acceleration_mps2 - np.interp(track.time_s, series[:, 0], true)) ** 2)))
+
+
+def test_a_view_that_jitters_as_a_whole_costs_the_acceleration_less(tmp_path: Path, monkeypatch) -> None:
+    generate_cohort(tmp_path / "cohort", seed=5, spec=CohortSpec.small(), family="tuning")
+    truth = Truth.read(tmp_path / "cohort")
+    bundles = sorted((tmp_path / "cohort").glob("P01/week0*/*"))[:12]
+    rng = np.random.default_rng(8)
+    # A top-down detector's person box that jitters shifts every keypoint of a view together.
+    shaken = [_shaken(b, tmp_path / f"shaken{k}", rng, 3.0) for k, b in enumerate(bundles)]
+    relative = [str(b.relative_to(tmp_path / "cohort")) for b in bundles]
+    corrected = [_acceleration_error(b, truth, r) for b, r in zip(shaken, relative, strict=True)]
+    monkeypatch.setattr(default, "shared_jitter", lambda still, *_: np.zeros(still.shape))
+    slow_only = [_acceleration_error(b, truth, r) for b, r in zip(shaken, relative, strict=True)]
+    # Measured: with 3 px of whole-view jitter the acceleration misses the sled's by 0.51 m/s^2 RMS
+    # with the jitter taken out and 0.57 with the slow motion alone (0.90 of it), better in 10 of
+    # the 12 trials. The bounds leave half the gain and two trials of slack for other platforms' round-off.
+    assert np.mean(corrected) < 0.95 * np.mean(slow_only)
+    assert np.sum(np.array(corrected) < np.array(slow_only)) >= 8

@@ -29,7 +29,7 @@ from ..kinematics import (
 from ..machine import Machine
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
-from ..still_reference import still_joint_motion
+from ..still_reference import shared_jitter, still_joint_motion
 from .base import Method
 
 #: Half-width of the band around the mean that a crossing must clear, in standard errors of the
@@ -102,16 +102,33 @@ class DefaultMethod(Method):
     ) -> tuple[list[RailFit], np.ndarray | None]:
         """The rail fits, with the views' shared image motion taken out where the views then agree better.
 
-        Returns the fits and the motion taken out (``None`` where none was).
+        Two corrections are tried against the plain fits: the foot's slow motion, then that plus the
+        share of its frame-to-frame motion the hips have in common with it
+        (:func:`~estimation.still_reference.shared_jitter`, measured on the slowly corrected fits).
+        The one with the lowest median reprojection residual is kept. Returns the fits and the
+        motion taken out (``None`` where none was).
         """
         fits = cls._rail_fits(data.cameras, observed)
-        shared = cls._shared_motion(data, next(iter(observed.values()))[0])
-        if shared is None:
+        still = joint_pixels(data, f"ankle_{data.trial.leg}")[0]
+        slow = cls._shared_motion(data, still, next(iter(observed.values()))[0])
+        if slow is None:
             return fits, None
-        steadied = cls._rail_fits(data.cameras, {j: (pixels - shared, conf) for j, (pixels, conf) in observed.items()})
-        if _median_residual(steadied) < _median_residual(fits):
-            return steadied, shared
-        return fits, None
+        corrected = cls._corrected_fits(data, observed, slow)
+        pairs = [
+            fit.pixel_residuals(data.cameras, pixels - slow)
+            for fit, (pixels, _) in zip(corrected, observed.values(), strict=True)
+        ]
+        both = slow + shared_jitter(still, slow, [r for r, _ in pairs], [a for _, a in pairs])
+        candidates = [(fits, None), (corrected, slow), (cls._corrected_fits(data, observed, both), both)]
+        return min(candidates, key=lambda candidate: _median_residual(candidate[0]))
+
+    @classmethod
+    def _corrected_fits(
+        cls, data: TrialData, observed: dict[str, tuple[np.ndarray, np.ndarray]], motion: np.ndarray
+    ) -> list[RailFit]:
+        return cls._rail_fits(
+            data.cameras, {joint: (pixels - motion, conf) for joint, (pixels, conf) in observed.items()}
+        )
 
     @classmethod
     def _merged(
@@ -134,12 +151,10 @@ class DefaultMethod(Method):
         return merge_rail_fits([*fits, *followers]) if followers else (position, information)
 
     @staticmethod
-    def _shared_motion(data: TrialData, tracked: np.ndarray) -> np.ndarray | None:
-        """The views' shared image motion from the working foot, unless the foot is the tracked joint."""
-        foot = f"ankle_{data.trial.leg}"
-        if data.trial.joint == foot:
+    def _shared_motion(data: TrialData, still: np.ndarray, tracked: np.ndarray) -> np.ndarray | None:
+        """The views' shared slow image motion from the working foot, unless the foot is the tracked joint."""
+        if data.trial.joint == f"ankle_{data.trial.leg}":
             return None
-        still, _ = joint_pixels(data, foot)
         return still_joint_motion(data.keypoints.times, still, tracked)
 
     def force(self, track: Track, *, machine: Machine, patient_mass_kg: float, weight_mass_kg: float) -> np.ndarray:
