@@ -5,9 +5,10 @@ shifts with the whole image moves every keypoint of a view together, slowly, and
 with them: the smoother keeps what is slow. On the leg press the working foot rests on the fixed
 foot plate while the seat carries the hips, so the foot's own image motion is that shared motion
 plus its noise. :func:`still_joint_motion` reads it off the foot, per view, as a running median of
-the foot's deviation from its median position; the caller subtracts it from the tracked joint
-only where the views then agree better (:mod:`estimation.methods.default`), so a rig without
-shared motion, whose foot would only add noise, keeps its track.
+the foot's deviation from its median position; :func:`shared_part` scales it by the share the
+tracked joints have in common with it, and the caller subtracts that only where the views then
+agree better (:mod:`estimation.methods.default`), so a rig without shared motion, whose foot would
+only add noise, keeps its track.
 
 A foot that moves with the hips is no reference: a heel that lifts with the push, or a detector
 that places the ankle by the knee's angle. A view whose foot motion correlates with the tracked
@@ -15,8 +16,8 @@ joint's own motion by more than :data:`MAX_MOTION_CORRELATION` gives none.
 
 Some of the shared motion is fast: a top-down detector places every keypoint within a person box
 that itself jitters from frame to frame. The running median leaves that part in the foot's
-remainder, mixed with the foot's own noise; :func:`shared_jitter` takes out of each view the share
-of that remainder the tracked joints have in common with it, measured on the trial itself.
+remainder (:func:`fast_motion`), mixed with the foot's own noise, and :func:`shared_part` scales
+it the same way, by what the trial itself shows.
 """
 
 from __future__ import annotations
@@ -81,18 +82,11 @@ def still_joint_motion(
     return motion
 
 
-def shared_jitter(
-    still: np.ndarray, motion: np.ndarray, residuals: list[np.ndarray], across: list[np.ndarray]
-) -> np.ndarray:
-    """The still joint's frame-to-frame motion, per view, as far as the tracked joints share it.
+def fast_motion(still: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """What the running median leaves of the still joint's deviation, per view; 0 where it was missed.
 
-    What the running median (:func:`still_joint_motion`) leaves of the still joint's deviation is
-    its fast motion ``f``: per-frame jitter the view's keypoints share plus the joint's own noise.
-    The share ``g`` is the least-squares gain of the tracked joints' residuals from their fitted
-    track on ``f``, both read across the track's image direction: there the fit absorbs nothing
-    of either, so ``g`` estimates ``cov(shared, f) / var(f)``, the Wiener gain of the shared part
-    given ``f`` (clipped to 0..1). A view whose joints share none of the foot's jitter gets ``g``
-    near 0 and keeps its keypoints.
+    Per-frame jitter the view's keypoints share (a top-down detector's person box) plus the joint's
+    own noise.
 
     Parameters
     ----------
@@ -100,34 +94,57 @@ def shared_jitter(
         Pixels of the still joint (``nan`` where missed).
     motion : ndarray, shape (n_views, n, 2)
         Its slow motion, :func:`still_joint_motion`'s output.
+    """
+    if still.shape != motion.shape:
+        raise ValueError(f"still {still.shape} and motion {motion.shape} must match")
+    fast = np.zeros(still.shape)
+    for view in range(still.shape[0]):
+        seen = np.all(np.isfinite(still[view]), axis=1)
+        if seen.any():
+            deviation = still[view] - np.median(still[view][seen], axis=0) - motion[view]
+            fast[view] = np.where(seen[:, None], deviation, 0.0)
+    return fast
+
+
+def shared_part(motion: np.ndarray, residuals: list[np.ndarray], across: list[np.ndarray]) -> np.ndarray:
+    """A view's motion read off the still joint, scaled per view by how much the tracked joints share it.
+
+    The still joint's slow and fast motion (:func:`still_joint_motion`, :func:`fast_motion`) each
+    hold the view's shared motion and the joint's own noise through the filter. The gain ``g`` is
+    the least-squares gain of the tracked joints' residuals from their fitted track on ``motion``,
+    both read across the track's image direction: there the fit absorbs nothing of either, so ``g``
+    estimates ``cov(shared, motion) / var(motion)``, the Wiener gain of the shared part given what
+    the still joint shows (Wiener 1949), clipped to 0..1. A view whose joints share none of it gets
+    ``g`` near 0 and keeps its keypoints; a camera that sways far more than the foot's noise, ``g``
+    near 1.
+
+    Parameters
+    ----------
+    motion : ndarray, shape (n_views, n, 2)
+        The still joint's motion (pixels), finite.
     residuals : list of ndarray, shape (n_views, n, 2)
         Each tracked joint's pixel residual from its fitted track (observed less predicted, with
-        ``motion`` already taken out), ``nan`` for observations not to use.
+        whatever was already taken out), ``nan`` for observations not to use.
     across : list of ndarray, shape (n_views, n, 2)
         Unit image directions square to each joint's track at each observation.
 
     Returns
     -------
     ndarray, shape (n_views, n, 2)
-        ``g f`` per view, 0 where the still joint was missed: to take out with ``motion``.
+        ``g motion`` per view: what to take out of every keypoint of that view.
     """
-    if still.shape != motion.shape or len(residuals) != len(across):
-        raise ValueError(f"still {still.shape} and motion {motion.shape} must match, one direction per residual")
-    jitter = np.zeros(still.shape)
-    for view in range(still.shape[0]):
-        seen = np.all(np.isfinite(still[view]), axis=1)
-        if not seen.any():
-            continue
-        fast = still[view] - np.median(still[view][seen], axis=0) - motion[view]
+    if len(residuals) != len(across) or any(r.shape != motion.shape for r in (*residuals, *across)):
+        raise ValueError(f"each residual and direction must be shaped as the motion {motion.shape}")
+    scaled = np.zeros(motion.shape)
+    for view in range(motion.shape[0]):
         shared = own = 0.0
         for residual, normal in zip(residuals, across, strict=True):
-            r, f = np.sum(residual[view] * normal[view], axis=1), np.sum(fast * normal[view], axis=1)
-            both = np.isfinite(r) & np.isfinite(f)
-            shared += float(r[both] @ f[both])
-            own += float(f[both] @ f[both])
-        gain = float(np.clip(shared / own, 0.0, 1.0)) if own > 0 else 0.0
-        jitter[view] = gain * np.where(seen[:, None], fast, 0.0)
-    return jitter
+            r, m = np.sum(residual[view] * normal[view], axis=1), np.sum(motion[view] * normal[view], axis=1)
+            both = np.isfinite(r) & np.isfinite(m)
+            shared += float(r[both] @ m[both])
+            own += float(m[both] @ m[both])
+        scaled[view] = (float(np.clip(shared / own, 0.0, 1.0)) if own > 0 else 0.0) * motion[view]
+    return scaled
 
 
 def _moves_with(motion: np.ndarray, joint: np.ndarray) -> bool:

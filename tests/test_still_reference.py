@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from estimation import estimate_kinematics, load_bundle
 from estimation.methods import default
-from estimation.still_reference import shared_jitter, still_joint_motion
+from estimation.still_reference import fast_motion, shared_part, still_joint_motion
 from estimation.tools.truth import Truth
 from synth import CohortSpec, generate_cohort
 
@@ -64,7 +64,7 @@ def _jittered_view(rng: np.random.Generator, n: int, shared_px: float, own_px: f
     """A still foot and a hip's residuals across its track (image y) that share per-frame jitter.
 
     Both carry the same jitter of ``shared_px`` per axis and their own of ``own_px``; the foot
-    has no slow motion, so its motion is zero.
+    has no slow motion, so its slow motion is zero and its fast motion all of its deviation.
     """
     shared = rng.normal(0, shared_px, (n, 2))
     foot = np.array([820.0, 610.0]) + shared + rng.normal(0, own_px, (n, 2))
@@ -74,40 +74,58 @@ def _jittered_view(rng: np.random.Generator, n: int, shared_px: float, own_px: f
 
 
 def test_it_takes_out_the_jitter_a_view_shares_with_the_foot() -> None:
-    foot, motion, residual, across = _jittered_view(np.random.default_rng(3), 4000, 1.5, 1.5)
-    jitter = shared_jitter(foot, motion, [residual], [across])
-    fast = foot[0] - np.median(foot[0], axis=0)
+    foot, slow, residual, across = _jittered_view(np.random.default_rng(3), 4000, 1.5, 1.5)
+    fast = fast_motion(foot, slow)
+    assert_allclose(fast[0], foot[0] - np.median(foot[0], axis=0), rtol=1e-12)
+    jitter = shared_part(fast, [residual], [across])
     # The Wiener gain of the shared part given the foot is 1.5^2 / (1.5^2 + 1.5^2) = 0.5; over
     # 4000 frames the least-squares gain has a standard error of about 0.014: 0.05 is 3.5 of them.
-    gain = np.median(jitter[0] / fast)
-    assert_allclose(jitter[0], gain * fast, rtol=1e-9)
+    gain = np.median(jitter[0] / fast[0])
+    assert_allclose(jitter[0], gain * fast[0], rtol=1e-9)
     assert abs(gain - 0.5) < 0.05
     # What remains of the hip's residual is its own noise and half the shared jitter less half
-    # the foot's own: variance 1.5^2 (1 + 1/4 + 1/4) = 3.4 against 4.5 before.
+    # the foot's own: variance 1.5^2 (1 + 1/4 + 1/4) = 3.4 against 4.5 before (0.75 of it).
     left = residual[0] - jitter[0]
     assert np.var(left[:, 1]) < 0.8 * np.var(residual[0][:, 1])
 
 
 def test_a_view_whose_joints_share_nothing_with_the_foot_keeps_them() -> None:
-    foot, motion, residual, across = _jittered_view(np.random.default_rng(4), 4000, 0.0, 1.5)
-    jitter = shared_jitter(foot, motion, [residual], [across])
+    foot, slow, residual, across = _jittered_view(np.random.default_rng(4), 4000, 0.0, 1.5)
+    fast = fast_motion(foot, slow)
+    jitter = shared_part(fast, [residual], [across])
     # The gain's estimate is 0 +- 0.016 (clipped at 0): at most 0.05 of the foot's jitter moves the hip.
-    fast = foot[0] - np.median(foot[0], axis=0)
-    assert np.all(np.abs(jitter[0]) <= 0.05 * np.abs(fast) + 1e-12)
+    assert np.all(np.abs(jitter[0]) <= 0.05 * np.abs(fast[0]) + 1e-12)
+
+
+def test_a_sway_far_above_the_foots_noise_is_taken_out_whole() -> None:
+    sway = _sway(TIMES)
+    rng = np.random.default_rng(9)
+    foot = np.array([820.0, 610.0]) + sway + rng.normal(0, 1.0, (TIMES.size, 2))
+    slow = still_joint_motion(TIMES, foot[None], _hips(TIMES)[None])
+    residual = sway - np.median(sway, axis=0) + rng.normal(0, 1.0, (TIMES.size, 2))
+    scaled = shared_part(slow, [residual[None]], [np.broadcast_to([0.0, 1.0], (1, TIMES.size, 2))])
+    # The median of 5 frames keeps 0.6 px of the foot's 1-px noise against the sway's 2.15 px RMS
+    # across (3 px cos): a Wiener gain of 2.15^2 / (2.15^2 + 0.6^2) = 0.93, read off 280 frames
+    # with a standard error of about 0.03 (it reads 0.88). One gain per view, at least 0.8.
+    gains = scaled[0] / np.where(slow[0] == 0, np.nan, slow[0])
+    assert_allclose(gains[np.isfinite(gains)], np.nanmedian(gains), rtol=1e-9)
+    assert 0.8 < np.nanmedian(gains) <= 1.0
 
 
 def test_frames_without_the_foot_take_nothing_out() -> None:
-    foot, motion, residual, across = _jittered_view(np.random.default_rng(5), 400, 1.5, 1.5)
+    foot, slow, residual, across = _jittered_view(np.random.default_rng(5), 400, 1.5, 1.5)
     foot[0, ::7] = np.nan
-    jitter = shared_jitter(foot, motion, [residual], [across])
+    jitter = shared_part(fast_motion(foot, slow), [residual], [across])
     assert_array_equal(jitter[0, ::7], 0.0)
     assert np.all(jitter[0, 1::7] != 0.0)
 
 
-def test_shared_jitter_refuses_a_motion_of_another_shape() -> None:
-    foot, motion, residual, across = _jittered_view(np.random.default_rng(6), 40, 1.5, 1.5)
+def test_the_shared_part_refuses_arrays_of_other_shapes() -> None:
+    foot, slow, residual, across = _jittered_view(np.random.default_rng(6), 40, 1.5, 1.5)
     with pytest.raises(ValueError, match="must match"):
-        shared_jitter(foot, motion[:, :20], [residual], [across])
+        fast_motion(foot, slow[:, :20])
+    with pytest.raises(ValueError, match=r"shaped as the motion \(1, 40, 2\)"):
+        shared_part(slow, [residual[:, :20]], [across])
 
 
 def _swayed(bundle: Path, out: Path, view: str) -> Path:
@@ -191,10 +209,10 @@ def test_a_view_that_jitters_as_a_whole_costs_the_acceleration_less(tmp_path: Pa
     shaken = [_shaken(b, tmp_path / f"shaken{k}", rng, 3.0) for k, b in enumerate(bundles)]
     relative = [str(b.relative_to(tmp_path / "cohort")) for b in bundles]
     corrected = [_acceleration_error(b, truth, r) for b, r in zip(shaken, relative, strict=True)]
-    monkeypatch.setattr(default, "shared_jitter", lambda still, *_: np.zeros(still.shape))
+    monkeypatch.setattr(default, "fast_motion", lambda still, slow: np.zeros(still.shape))
     slow_only = [_acceleration_error(b, truth, r) for b, r in zip(shaken, relative, strict=True)]
-    # Measured: with 3 px of whole-view jitter the acceleration misses the sled's by 0.51 m/s^2 RMS
-    # with the jitter taken out and 0.57 with the slow motion alone (0.90 of it), better in 10 of
-    # the 12 trials. The bounds leave half the gain and two trials of slack for other platforms' round-off.
+    # Measured: with 3 px of whole-view jitter the acceleration misses the sled's by 0.50 m/s^2 RMS
+    # with the jitter taken out and 0.56 with the slow motion alone (0.89 of it), better in all 12
+    # trials. The bounds leave half the gain and four trials of slack for other platforms' round-off.
     assert np.mean(corrected) < 0.95 * np.mean(slow_only)
     assert np.sum(np.array(corrected) < np.array(slow_only)) >= 8

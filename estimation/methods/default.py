@@ -29,7 +29,7 @@ from ..kinematics import (
 from ..machine import Machine
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
-from ..still_reference import shared_jitter, still_joint_motion
+from ..still_reference import fast_motion, shared_part, still_joint_motion
 from .base import Method
 
 #: Half-width of the band around the mean that a crossing must clear, in standard errors of the
@@ -102,25 +102,37 @@ class DefaultMethod(Method):
     ) -> tuple[list[RailFit], np.ndarray | None]:
         """The rail fits, with the views' shared image motion taken out where the views then agree better.
 
-        Two corrections are tried against the plain fits: the foot's slow motion, then that plus the
-        share of its frame-to-frame motion the hips have in common with it
-        (:func:`~estimation.still_reference.shared_jitter`, measured on the slowly corrected fits).
-        The one with the lowest median reprojection residual is kept. Returns the fits and the
-        motion taken out (``None`` where none was).
+        The foot's slow motion, scaled per view by the share the hips' residuals have in common with
+        it (:func:`~estimation.still_reference.shared_part`), is one correction; that plus the foot's
+        fast motion scaled the same way, measured on the slowly corrected fits, is the other. Of the
+        plain fits and the two corrections, the one with the lowest median reprojection residual is
+        kept. Returns the fits and the motion taken out (``None`` where none was).
         """
         fits = cls._rail_fits(data.cameras, observed)
         still = joint_pixels(data, f"ankle_{data.trial.leg}")[0]
         slow = cls._shared_motion(data, still, next(iter(observed.values()))[0])
         if slow is None:
             return fits, None
-        corrected = cls._corrected_fits(data, observed, slow)
-        pairs = [
-            fit.pixel_residuals(data.cameras, pixels - slow)
-            for fit, (pixels, _) in zip(corrected, observed.values(), strict=True)
-        ]
-        both = slow + shared_jitter(still, slow, [r for r, _ in pairs], [a for _, a in pairs])
-        candidates = [(fits, None), (corrected, slow), (cls._corrected_fits(data, observed, both), both)]
+        steady = cls._shared_part(data, observed, fits, slow, 0.0)
+        corrected = cls._corrected_fits(data, observed, steady)
+        both = steady + cls._shared_part(data, observed, corrected, fast_motion(still, slow), steady)
+        candidates = [(fits, None), (corrected, steady), (cls._corrected_fits(data, observed, both), both)]
         return min(candidates, key=lambda candidate: _median_residual(candidate[0]))
+
+    @staticmethod
+    def _shared_part(
+        data: TrialData,
+        observed: dict[str, tuple[np.ndarray, np.ndarray]],
+        fits: list[RailFit],
+        motion: np.ndarray,
+        removed: np.ndarray | float,
+    ) -> np.ndarray:
+        """``motion`` as far as the fits' residuals share it (``removed``: what their pixels already had taken out)."""
+        pairs = [
+            fit.pixel_residuals(data.cameras, pixels - removed)
+            for fit, (pixels, _) in zip(fits, observed.values(), strict=True)
+        ]
+        return shared_part(motion, [residual for residual, _ in pairs], [across for _, across in pairs])
 
     @classmethod
     def _corrected_fits(
