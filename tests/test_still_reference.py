@@ -128,21 +128,27 @@ def test_the_shared_part_refuses_arrays_of_other_shapes() -> None:
         shared_part(slow, [residual[:, :20]], [across])
 
 
-def _swayed(bundle: Path, out: Path, view: str) -> Path:
-    """A copy of ``bundle`` whose ``view`` sways as a whole: every keypoint shifted by :func:`_sway`."""
+def _shifted_copy(bundle: Path, out: Path, shift) -> Path:
+    """A copy of ``bundle`` with every keypoint row moved by ``shift(row)`` pixels (``(dx, dy)``)."""
     shutil.copytree(bundle, out)
     path = out / "keypoints.csv"
     with path.open(newline="") as handle:
         rows = list(csv.DictReader(handle))
     for row in rows:
-        if row["view"] == view:
-            dx, dy = _sway(np.array([float(row["time_s"])]))[0]
-            row["x_px"], row["y_px"] = f"{float(row['x_px']) + dx:.2f}", f"{float(row['y_px']) + dy:.2f}"
+        dx, dy = shift(row)
+        row["x_px"], row["y_px"] = f"{float(row['x_px']) + dx:.2f}", f"{float(row['y_px']) + dy:.2f}"
     with path.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     return out
+
+
+def _swayed(bundle: Path, out: Path, view: str) -> Path:
+    """A copy of ``bundle`` whose ``view`` sways as a whole: every keypoint shifted by :func:`_sway`."""
+    return _shifted_copy(
+        bundle, out, lambda row: _sway(np.array([float(row["time_s"])]))[0] if row["view"] == view else (0.0, 0.0)
+    )
 
 
 def _error_against_truth(bundle: Path, truth: Truth, relative: str) -> tuple[float, float | None]:
@@ -177,19 +183,8 @@ def test_a_swaying_camera_costs_the_track_little(tmp_path: Path) -> None:
 
 def _shaken(bundle: Path, out: Path, rng: np.random.Generator, px: float) -> Path:
     """A copy of ``bundle`` whose every view jitters as a whole: one ``px``-per-axis shift per view and frame."""
-    shutil.copytree(bundle, out)
-    path = out / "keypoints.csv"
-    with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
     shifts: dict[tuple[str, str], np.ndarray] = {}
-    for row in rows:
-        dx, dy = shifts.setdefault((row["view"], row["time_s"]), rng.normal(0, px, 2))
-        row["x_px"], row["y_px"] = f"{float(row['x_px']) + dx:.2f}", f"{float(row['y_px']) + dy:.2f}"
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    return out
+    return _shifted_copy(bundle, out, lambda row: shifts.setdefault((row["view"], row["time_s"]), rng.normal(0, px, 2)))
 
 
 def _acceleration_error(bundle: Path, truth: Truth, relative: str) -> float:
