@@ -64,7 +64,7 @@ def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) 
     assert 'data-chart="chart-geometry"' in page  # the hip cloud with the fitted rail line
     assert "Peak velocity m/s" in page and "Re-run the estimation" in page
     shared = done_trial.current_run.document()["quality"].get("shared_image_motion_px")
-    assert ("Camera sway taken out" in page) == (shared is not None)
+    assert ("Shared image motion taken out" in page) == (shared is not None)
 
 
 def test_the_cohort_dashboard_shows_table_one(clinic_world, done_trial) -> None:
