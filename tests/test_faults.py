@@ -156,8 +156,7 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
             time.sleep(0.5)
         recovered_s = time.monotonic() - last_fault
     finally:
-        if worker.process is not None and worker.process.poll() is None:
-            worker.kill_group()
+        worker.kill_every_group()
         redis.stop()
     trials = Trial.objects.count()
     done = Trial.objects.filter(status=Trial.DONE).count()

@@ -29,6 +29,8 @@ class Worker:
         self.broker, self.folder, self.concurrency, self.beat, self.env = broker, folder, concurrency, beat, env
         self.process: subprocess.Popen | None = None
         self.starts = 0
+        #: Every process group started: a main process killed with -9 leaves its pool behind in its group.
+        self.groups: list[int] = []
 
     def start(self) -> subprocess.Popen:
         self.starts += 1
@@ -59,6 +61,7 @@ class Worker:
             stderr=subprocess.STDOUT,
             start_new_session=True,
         )
+        self.groups.append(self.process.pid)
         deadline = time.monotonic() + 60
         while b"ready." not in log.read_bytes():
             if self.process.poll() is not None or time.monotonic() > deadline:
@@ -73,6 +76,16 @@ class Worker:
     def kill_group(self) -> None:
         os.killpg(self.process.pid, signal.SIGKILL)
         self.process.wait()
+
+    def kill_every_group(self) -> None:
+        """SIGKILL every process group this worker ever started, so that no orphaned pool outlives the test."""
+        for group in self.groups:
+            try:
+                os.killpg(group, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if self.process is not None:
+            self.process.wait()
 
     def stop(self) -> None:
         """SIGTERM (a warm shutdown), then the whole group if it lingers."""
