@@ -71,10 +71,9 @@ def still_joint_motion(
     width = max(round(window_s / float(np.median(np.diff(times)))), 1) | 1
     motion = np.zeros(still.shape)
     for view, (foot, joint) in enumerate(zip(still, tracked, strict=True)):
-        seen = np.all(np.isfinite(foot), axis=1)
+        deviation, seen = _deviation(foot)
         if seen.sum() < MIN_FRAMES:
             return None
-        deviation = foot - np.median(foot[seen], axis=0)
         filled = np.column_stack([np.interp(times, times[seen], deviation[seen, k]) for k in range(2)])
         motion[view] = median_filter(filled, size=(width, 1), mode="nearest")
         if _moves_with(motion[view], joint):
@@ -99,11 +98,17 @@ def fast_motion(still: np.ndarray, motion: np.ndarray) -> np.ndarray:
         raise ValueError(f"still {still.shape} and motion {motion.shape} must match")
     fast = np.zeros(still.shape)
     for view in range(still.shape[0]):
-        seen = np.all(np.isfinite(still[view]), axis=1)
-        if seen.any():
-            deviation = still[view] - np.median(still[view][seen], axis=0) - motion[view]
-            fast[view] = np.where(seen[:, None], deviation, 0.0)
+        deviation, seen = _deviation(still[view])
+        fast[view] = np.where(seen[:, None], deviation - motion[view], 0.0)
     return fast
+
+
+def _deviation(foot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One view's still-joint pixels less their median over the frames that saw it, and those frames."""
+    seen = np.all(np.isfinite(foot), axis=1)
+    if not seen.any():
+        return np.full(foot.shape, np.nan), seen
+    return foot - np.median(foot[seen], axis=0), seen
 
 
 def shared_part(motion: np.ndarray, residuals: list[np.ndarray], across: list[np.ndarray]) -> np.ndarray:
