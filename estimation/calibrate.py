@@ -17,7 +17,9 @@ From the trials that carry an encoder and a force plate, for each patient, using
    under the stored machine.
 3. ``peak_model``: the plates' dynamic peak (above the force at rest) by least squares on
    :func:`peak_features` of the estimated force: its largest dynamic part while the sled rises
-   and while it returns, and the squares of the track's top speeds, with an intercept; and
+   and while it returns, the same of the track under one uniform penalty (where its penalty
+   adapts locally, :func:`estimation.smoothing.spline_track`), and the squares of the track's top
+   speeds, with an intercept; and
    ``peak_interval_log``, the 2.5 and 97.5 % quantiles of the remaining ``log(measured /
    estimated)``: the 95 % interval of a trial's peak, calibrated on the same trials. A gain
    alone on the largest estimated force amplified its spread with the push speed (held-out
@@ -70,8 +72,9 @@ class Instrumented:
         return replace(self, track=self.track.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain))
 
 
-def _force(sample: Instrumented, machine: Machine) -> np.ndarray:
-    t = sample.track
+def _force(sample: Instrumented, machine: Machine, track: Track | None = None) -> np.ndarray:
+    """The complete model's force on the sample's camera track (or on ``track``, its uniform twin)."""
+    t = sample.track if track is None else track
     return machine_force(
         t.acceleration_mps2,
         t.velocity_mps,
@@ -124,12 +127,28 @@ def _machine_for(others: list[Instrumented], reference: Machine) -> Machine | No
     return solve_machine(total, reference) if total.samples >= 10 else None
 
 
-def peak_features(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray:
-    """``(1, push, return, return speed^2, push speed^2)`` of a trial, inside :data:`PEAK_EDGE_S` of its edges.
+def peak_features(
+    track: Track, force_n: np.ndarray, rest_n: float, *, uniform_force_n: np.ndarray | None = None
+) -> np.ndarray:
+    """``(1, push, return, return speed^2, push speed^2, uniform push, uniform return)`` of a trial.
 
     ``push`` and ``return`` are the largest estimated force above the force at rest while the
-    track rises and while it returns (either falls back on the other when a phase is absent).
+    track rises and while it returns (either falls back on the other when a phase is absent),
+    inside :data:`PEAK_EDGE_S` of its edges; the last two are the same of ``track.uniform`` (the
+    frames under one penalty, ``uniform_force_n`` its force), or of the track itself where it has
+    none. The locally adaptive track follows a slam that the frames hold, and its peak also
+    follows the frames' noise where they do not: the least squares of :func:`_peak_terms` weighs
+    the two on each cohort's own plates.
     """
+    if track.uniform is not None and uniform_force_n is None:
+        raise ValueError("peak_features: the track has a uniform twin, so its force uniform_force_n is needed")
+    own = _phase_peaks(track, force_n, rest_n)
+    uniform = _phase_peaks(track.uniform, uniform_force_n, rest_n) if track.uniform is not None else own
+    return np.concatenate([own, uniform[1:3]])
+
+
+def _phase_peaks(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray:
+    """``(1, push, return, return speed^2, push speed^2)``: see :func:`peak_features`."""
     v = track.velocity_mps
     inside = _interior(track.time_s, force_n, PEAK_EDGE_S)
     rising, returning = inside & (v >= 0), inside & (v < 0)
@@ -143,7 +162,8 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     rows, rest, measured = [], [], []
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
-        rows.append(peak_features(sample.track, _force(sample, machine), rest[-1]))
+        uniform = None if sample.track.uniform is None else _force(sample, machine, sample.track.uniform)
+        rows.append(peak_features(sample.track, _force(sample, machine), rest[-1], uniform_force_n=uniform))
         measured.append(sample.peak_force_n)
     features, rest, measured = np.array(rows), np.asarray(rest), np.asarray(measured)
     if len(rows) < features.shape[1] + 3 or not np.all(np.isfinite(features)):

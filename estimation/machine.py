@@ -29,9 +29,11 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     Sled travel per metre of hip travel (soft tissue: the hips move a little less than the seat).
 ``peak_model``
     Coefficients of the plate's dynamic peak (above the force at rest) on ``(1, push, return,
-    return speed^2, push speed^2)``: the estimated force's largest dynamic part while the sled
-    rises and while it returns, and the squares of the track's top speeds. The smoothed track's
-    acceleration peaks are attenuated, more for faster motion; a slammed return's is lost.
+    return speed^2, push speed^2, uniform push, uniform return)``: the estimated force's largest
+    dynamic part while the sled rises and while it returns, the squares of the track's top speeds,
+    and the same two peaks of the track smoothed under one uniform penalty. The smoothed track's
+    acceleration peaks are attenuated, more for faster motion; a slammed return's is lost. A fit
+    stored with the first five only (before December 2026) applies to those five.
 ``peak_interval_log``
     ``(low, high)``: the 2.5 and 97.5 % quantiles of ``log(measured / estimated peak)``, the
     95 % interval of a trial's peak force.
@@ -62,7 +64,7 @@ class Machine:
     track_lag_s: float = 0.0
     track_lead_s: float = 0.0
     track_gain: float = 1.0
-    peak_model: tuple[float, float, float, float, float] | None = None
+    peak_model: tuple[float, ...] | None = None
     peak_interval_log: tuple[float, float] | None = None
 
     @property

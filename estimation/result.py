@@ -81,14 +81,28 @@ def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: M
 
     Uncalibrated: the largest estimated force (inside the method's edge margin). Calibrated
     (:mod:`estimation.calibrate`, on other patients' force plates): the force at rest plus
-    ``machine.peak_model`` applied to the trial's :func:`~estimation.calibrate.peak_features`.
+    ``machine.peak_model`` applied to the trial's :func:`~estimation.calibrate.peak_features`
+    (of its track and of the track's uniform twin, where it has one).
     """
     if force is None:
         return {"estimated": None}
     if machine.peak_model is None:
         return {"estimated": interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)}
-    rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
-    peak = float(rest + peak_features(kin.track, force, rest) @ np.asarray(machine.peak_model))
+    trial = data.trial
+    rest = force_at_rest(machine, trial.patient_mass_kg, trial.weight_mass_kg)
+    uniform = kin.track.uniform
+    uniform_force = (
+        None
+        if uniform is None
+        else get_method(kin.method).force(
+            uniform, machine=machine, patient_mass_kg=trial.patient_mass_kg, weight_mass_kg=trial.weight_mass_kg
+        )
+    )
+    features = peak_features(kin.track, force, rest, uniform_force_n=uniform_force)
+    # A fit stored before the uniform track's peaks joined the model (December 2026) has five
+    # coefficients, on the first five features: it applies to those until the machine is re-fitted.
+    model = np.asarray(machine.peak_model)
+    peak = float(rest + features[: model.size] @ model)
     block: dict[str, Any] = {"estimated": peak}
     if machine.peak_interval_log is not None:
         low, high = machine.peak_interval_log

@@ -8,7 +8,8 @@
 * :func:`spline_track` - for the ``default`` method: a penalised cubic B-spline
   (P-spline, Eilers & Marx 1996) with the penalty chosen by generalised
   cross-validation (Craven & Wahba, *Numer. Math.* 31, 1979), weighted by each frame's
-  Fisher information and made robust by Tukey-biweight reweighting. Velocity and
+  Fisher information and made robust by Tukey-biweight reweighting, its penalty then made
+  to follow the motion by empirical-Bayes local variances (:func:`_local_penalty_weights`). Velocity and
   acceleration are the spline's own derivatives, so no finite difference amplifies the
   noise. (``scipy.interpolate.make_smoothing_spline`` does the same for a cubic
   smoothing spline, but its GCV search costs about 180 ms per 35-s trial here against
@@ -17,7 +18,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -42,6 +43,9 @@ class Track:
     #: Typical standard error of the smoothed position (m): the residual scale times the root of
     #: the average leverage, ``sigma sqrt(dof / n)``; 0 where the smoother gives none.
     standard_error_m: float = 0.0
+    #: The same frames smoothed under one penalty over the whole window, where the track's penalty
+    #: adapts locally (:func:`spline_track`): the peak model reads both (:mod:`estimation.calibrate`).
+    uniform: Track | None = None
 
     def corrected(self, *, lag_s: float = 0.0, lead_s: float = 0.0, gain: float = 1.0) -> Track:
         """The track advanced by ``lag_s``, led by ``lead_s`` and scaled by ``gain``, in that order.
@@ -50,7 +54,8 @@ class Track:
         delay. Leading adds ``lead_s`` times each series' derivative (``x + lead_s x'``): the
         exact inverse of a first-order lag of that time constant, whose output ``y`` obeys
         ``y + lead_s y' = x``. The acceleration's derivative is taken by central differences
-        on the grid. The standard error is scaled by the gain only.
+        on the grid. The standard error is scaled by the gain only; the ``uniform`` track is
+        corrected alike.
         """
         if lag_s == 0.0 and lead_s == 0.0 and gain == 1.0:
             return self
@@ -64,7 +69,8 @@ class Track:
         if lead_s:
             jerk = np.gradient(a, t) if t.size > 1 else np.zeros_like(a)
             x, raw, v, a = x + lead_s * v, raw + lead_s * v, v + lead_s * a, a + lead_s * jerk
-        return Track(t, gain * raw, gain * x, gain * v, gain * a, gain * self.standard_error_m)
+        uniform = self.uniform.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain) if self.uniform else None
+        return Track(t, gain * raw, gain * x, gain * v, gain * a, gain * self.standard_error_m, uniform)
 
 
 def uniform_grid(start: float, end: float, step: float) -> np.ndarray:
@@ -105,11 +111,6 @@ def moving_average_track(
 GCV_GAMMA = 1.2
 
 
-def _penalty(count: int, order: int) -> np.ndarray:
-    difference = np.diff(np.eye(count), n=order, axis=0)
-    return difference.T @ difference
-
-
 def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
 
@@ -145,6 +146,65 @@ def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndar
     return vectors @ (projected / (1.0 + lam * mu)), lam, dof
 
 
+#: Rounds of the locally adaptive penalty after the uniform one (:func:`_local_penalty_weights`). On
+#: the tuning family's 505-test cohort at 8 Hz, one, two and three rounds all read 94.33 % force
+#: accuracy; the calibrated peak's correlation 0.823, 0.847 and 0.848 (docs/methods.md).
+ADAPTIVE_ROUNDS = 2
+#: Width (s) of the running mean that smooths the local variances of the penalised differences: one
+#: variance per difference overfits, and a push, a return or a pause lasts about a second. Chosen on
+#: the tuning family among 0.6, 1, 1.4 and 1.8 s (force 94.16, 94.33, 94.34, 94.32 % with one round).
+ADAPTIVE_WINDOW_S = 1.0
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """A P-spline fit: coefficients, penalty, degrees of freedom, residual scale, normal factor."""
+
+    coefficients: np.ndarray
+    lam: float
+    dof: float
+    scale: float
+    factor: tuple
+
+
+def _gcv_fit(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> _Fit:
+    """The GCV fit under ``penalty`` (:func:`_gcv_solve`), its residuals' robust scale and normal factor."""
+    coefficients, lam, dof = _gcv_solve(basis, y, w, penalty)
+    scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
+    return _Fit(coefficients, lam, dof, scale, _normal_factor(basis, w, lam * penalty))
+
+
+def _reweighted(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray, fit: _Fit, rounds: int) -> _Fit:
+    """``fit`` after ``rounds`` of Tukey-biweight reweighting at its penalty."""
+    coefficients, scale, factor = fit.coefficients, fit.scale, fit.factor
+    for _ in range(rounds):
+        standardised = (y - basis @ coefficients) * np.sqrt(w)
+        scale = median_abs_deviation(standardised, scale="normal") + 1e-12
+        robust = w * tukey_weights(standardised / scale)
+        factor = _normal_factor(basis, robust, fit.lam * penalty)
+        coefficients = cho_solve(factor, basis.T @ (robust * y))
+    return _Fit(coefficients, fit.lam, fit.dof, scale, factor)
+
+
+def _local_penalty_weights(fit: _Fit, difference: np.ndarray, *, width: int) -> np.ndarray:
+    """Relative penalty weights of each penalised difference, from its local variance under ``fit``.
+
+    The P-spline is the posterior mean under a prior in which each difference ``d_j = (D c)_j`` of
+    the coefficients is ``N(0, sigma^2 / lam)``: one variance for the whole recording, too small for
+    a slammed return and too large for a pause. Giving each difference its own variance ``tau_j^2``,
+    the EM update is its posterior second moment, ``E[d_j^2 | y] = (D c)_j^2 + sigma^2 (D F^-1 D^T)_jj``
+    (Dempster, Laird & Rubin 1977; ``F`` the normal matrix of ``fit``). Those are smoothed by a running
+    mean over ``width`` differences, as spatially adaptive smoothers model the log variance as a
+    smooth function of time (Ruppert & Carroll 2000; Krivobokova, Crainiceanu & Kauermann 2008).
+    The weights are ``mean(tau^2) / tau_j^2``; GCV then chooses the overall penalty again.
+    """
+    spread = np.sum(difference.T * cho_solve(fit.factor, difference.T), axis=0)
+    second_moment = (difference @ fit.coefficients) ** 2 + fit.scale**2 * spread
+    local = uniform_filter1d(second_moment, width, mode="nearest")
+    typical = float(np.mean(local))
+    return typical / np.maximum(local, 1e-12 * typical)
+
+
 def spline_track(
     times: np.ndarray,
     position: np.ndarray,
@@ -155,9 +215,10 @@ def spline_track(
     knot_spacing_s: float = 0.2,
     penalty_order: int = 3,
     robust_rounds: int = 2,
+    adaptive_rounds: int = ADAPTIVE_ROUNDS,
     zero_at: float | None = None,
 ) -> Track:
-    """Robust penalised-spline (P-spline) smoothing of an irregularly sampled track.
+    """Robust, locally adaptive penalised-spline (P-spline) smoothing of an irregularly sampled track.
 
     Cubic B-splines on knots every ``knot_spacing_s`` with a difference penalty of order
     ``penalty_order`` on their coefficients (Eilers & Marx, *Statist. Sci.* 11, 1996),
@@ -167,7 +228,9 @@ def spline_track(
     A third-order penalty leaves constant acceleration unpenalised, so the second
     derivative (force) is not flattened towards zero. The same freedom lets the acceleration
     wander near the ends, where few frames pin the curve: there it is shrunk towards zero by
-    :func:`_edge_shrinkage`.
+    :func:`_edge_shrinkage`. That fit is the ``uniform`` track; ``adaptive_rounds`` of
+    :func:`_local_penalty_weights` on the GCV fits before reweighting then let the penalty follow
+    the motion (light through a slam, heavy through a pause), and the last, reweighted, is the track.
 
     Parameters
     ----------
@@ -180,7 +243,9 @@ def spline_track(
     step_s : float
         Output grid step.
     robust_rounds : int
-        Tukey reweighting rounds after the first fit.
+        Tukey reweighting rounds after the last GCV fit of each track.
+    adaptive_rounds : int
+        Rounds of the locally adaptive penalty (0: the uniform penalty only).
     zero_at : float, optional
         Start of the recording: the mean smoothed position over the half second from it
         becomes displacement 0.
@@ -190,7 +255,7 @@ def spline_track(
     Track
         ``displacement_m`` and ``smoothed_m`` are both the spline (it is the estimate);
         ``standard_error_m`` its typical standard error; ``acceleration_mps2`` the spline's
-        second derivative after :func:`_edge_shrinkage`.
+        second derivative after :func:`_edge_shrinkage`; ``uniform`` the same under one penalty.
     """
     ok = np.isfinite(position) & (information > 0)
     t, y = times[ok], position[ok]
@@ -199,31 +264,39 @@ def spline_track(
     inner = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / knot_spacing_s)), 1) + 1)
     knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
     basis = BSpline.design_matrix(t, knots, 3).toarray()
-    penalty = _penalty(basis.shape[1], penalty_order)
-    coefficients, lam, dof = _gcv_solve(basis, y, w, penalty)
-    scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
-    factor = None
-    for _ in range(robust_rounds):
-        standardised = (y - basis @ coefficients) * np.sqrt(w)
-        scale = median_abs_deviation(standardised, scale="normal") + 1e-12
-        robust = w * tukey_weights(standardised / scale)
-        factor = _normal_factor(basis, robust, lam * penalty)
-        coefficients = cho_solve(factor, basis.T @ (robust * y))
-    spline = BSpline(knots, coefficients, 3, extrapolate=True)
+    difference = np.diff(np.eye(basis.shape[1]), n=penalty_order, axis=0)
+    penalty = difference.T @ difference
+    fit = _gcv_fit(basis, y, w, penalty)
     grid = uniform_grid(window[0], window[1], step_s)
     # The protocol starts at rest: the first half second's mean is steadier than the
     # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort).
-    zero = float(np.mean(spline(np.linspace(zero_at, zero_at + 0.5, 11)))) if zero_at is not None else 0.0
+    zero_times = np.linspace(zero_at, zero_at + 0.5, 11) if zero_at is not None else None
+    uniform = _track(knots, _reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
+    if not adaptive_rounds:
+        return uniform
+    width = max(1, round(ADAPTIVE_WINDOW_S / knot_spacing_s))
+    for _ in range(adaptive_rounds):
+        weights = _local_penalty_weights(fit, difference, width=width)
+        penalty = difference.T @ (weights[:, None] * difference)
+        fit = _gcv_fit(basis, y, w, penalty)
+    adaptive = _track(knots, _reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
+    return replace(adaptive, uniform=uniform)
+
+
+def _track(knots: np.ndarray, fit: _Fit, grid: np.ndarray, zero_times: np.ndarray | None, frames: int) -> Track:
+    """The fit on the output grid: position from its zero, derivatives, the ends' acceleration shrunk."""
+    spline = BSpline(knots, fit.coefficients, 3, extrapolate=True)
+    zero = float(np.mean(spline(zero_times))) if zero_times is not None else 0.0
     value = spline(grid) - zero
-    error = float(scale * np.sqrt(dof / y.size))
+    error = float(fit.scale * np.sqrt(fit.dof / frames))
     # The acceleration's posterior variance: the coefficients' covariance scale^2 (B^T W B + lam P)^-1
     # (Wahba 1983) read through each basis function's second derivative at the grid. Those second
     # derivatives are linear B-splines, four of them non-zero at any time: a sparse design matrix.
-    covariance = cho_solve(factor or _normal_factor(basis, w, lam * penalty), np.eye(coefficients.size))
-    curvature = BSpline(knots, np.eye(coefficients.size), 3).derivative(2)
+    covariance = cho_solve(fit.factor, np.eye(fit.coefficients.size))
+    curvature = BSpline(knots, np.eye(fit.coefficients.size), 3).derivative(2)
     count = curvature.t.size - curvature.k - 1
     second = BSpline.design_matrix(grid, curvature.t, curvature.k, extrapolate=True) @ csr_array(curvature.c[:count])
-    variance = scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
+    variance = fit.scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
     acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
     return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
 

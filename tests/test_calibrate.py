@@ -70,8 +70,10 @@ def test_the_interior_peak_skips_the_outermost_knot_spans() -> None:
 
 
 def test_it_recovers_a_known_lag_gain_and_peak_model_from_the_other_patients() -> None:
+    # Five patients of three trials: the peak model's seven coefficients need ten trials besides
+    # the patient's own.
     samples = [
-        _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(4) for k in range(3)
+        _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(5) for k in range(3)
     ]
     fitted = leave_one_patient_out(samples, {"P0", "P1", "P2", "P3"})
     for patient, machine in fitted.items():
@@ -122,7 +124,7 @@ def test_the_lead_undoes_a_first_order_lag() -> None:
 
 def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() -> None:
     samples = [
-        _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(4) for k in range(3)
+        _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(5) for k in range(3)
     ]
     machine = leave_one_patient_out(samples, {"P0"})["P0"]
     for sample in (s for s in samples if s.patient == "P0"):
@@ -148,3 +150,30 @@ def test_a_patients_own_trials_never_enter_their_calibration() -> None:
     after = leave_one_patient_out([_scrambled(s) if s.patient == "P0" else s for s in samples], {"P0", "P1", "P2"})
     assert after["P0"] == before["P0"]  # bit for bit: P0's sensors are not read for P0
     assert after["P1"] != before["P1"]  # while they do teach the other patients
+
+
+class TestPeakFeatures:
+    def test_they_read_the_uniform_twins_push_and_return_where_the_track_has_one(self) -> None:
+        steady = _push_track(2.0, 0.3)
+        sharp = replace(
+            _push_track(2.0, 0.3), uniform=replace(steady, acceleration_mps2=0.5 * steady.acceleration_mps2)
+        )
+        force = machine_force(sharp.acceleration_mps2, sharp.velocity_mps, machine=MACHINE, patient_mass_kg=70.0,
+                              weight_mass_kg=30.0)  # fmt: skip
+        uniform_force = machine_force(sharp.uniform.acceleration_mps2, sharp.uniform.velocity_mps, machine=MACHINE,
+                                      patient_mass_kg=70.0, weight_mass_kg=30.0)  # fmt: skip
+        rest = force_at_rest(MACHINE, 70.0, 30.0)
+        features = peak_features(sharp, force, rest, uniform_force_n=uniform_force)
+        alone = peak_features(steady, force, rest)
+        assert features.shape == (7,)
+        assert_allclose(features[:5], alone[:5], rtol=0, atol=0)  # the track's own five
+        assert_allclose(alone[5:], alone[1:3], rtol=0, atol=0)  # no twin: the track is its own
+        inside = (sharp.time_s >= 0.4) & (sharp.time_s <= sharp.time_s[-1] - 0.4)
+        rising = inside & (sharp.uniform.velocity_mps >= 0)
+        assert features[5] == pytest.approx(np.max(uniform_force[rising]) - rest, rel=1e-12)
+        assert features[5] < features[1]  # half the acceleration, a lower dynamic peak
+
+    def test_a_track_with_a_twin_needs_the_twins_force(self) -> None:
+        track = replace(_push_track(2.0, 0.3), uniform=_push_track(2.0, 0.3))
+        with pytest.raises(ValueError, match="uniform_force_n"):
+            peak_features(track, np.ones(track.time_s.size), 0.0)

@@ -12,7 +12,7 @@ from estimation import CalibrationTrial, Machine, calibrate_machine, estimate_ki
 from estimation.cohort import estimate_cohort
 from estimation.io import load_bundle, read_cohort
 from estimation.machine_fit import _jackknife
-from estimation.result import measure
+from estimation.result import build_result, measure
 
 
 @pytest.fixture(scope="module")
@@ -88,3 +88,16 @@ def test_a_fit_stored_before_the_track_lead_existed_applies_without_one(fit) -> 
     applied = with_fit(Machine(name="entered"), stored)
     assert applied.track_lead_s == 0.0
     assert applied.track_lag_s == stored["track_lag_s"]
+
+
+def test_a_fit_stored_with_five_peak_coefficients_applies_to_the_first_five_features(small_cohort: Path, fit) -> None:
+    """A fit from before the uniform track's peaks joined the model: the same as seven with two zeros."""
+    _, bundles = read_cohort(small_cohort)
+    data = load_bundle(bundles[0].path)
+    kinematics = estimate_kinematics(data, method="default")
+    fitted = fit.per_patient[bundles[0].patient]
+    five = replace(fitted, peak_model=fitted.peak_model[:5])
+    padded = replace(fitted, peak_model=(*fitted.peak_model[:5], 0.0, 0.0))
+    peaks = [build_result(data, kinematics, machine=m)["peak_force_n"]["estimated"] for m in (five, padded)]
+    assert len(fitted.peak_model) == 7
+    assert peaks[0] == pytest.approx(peaks[1], rel=1e-12)
