@@ -9,8 +9,8 @@
   (P-spline, Eilers & Marx 1996) with the penalty chosen by generalised
   cross-validation (Craven & Wahba, *Numer. Math.* 31, 1979), weighted by each frame's
   Fisher information and made robust by Tukey-biweight reweighting, its penalty then made
-  to follow the motion by empirical-Bayes local variances (:func:`_local_penalty_weights`). Velocity and
-  acceleration are the spline's own derivatives, so no finite difference amplifies the
+  to follow the motion by empirical-Bayes local variances (``estimation/_pspline.py``, the
+  fits themselves). Velocity and acceleration are the spline's own derivatives, so no finite difference amplifies the
   noise. (``scipy.interpolate.make_smoothing_spline`` does the same for a cubic
   smoothing spline, but its GCV search costs about 180 ms per 35-s trial here against
   the 50-ms budget; one generalised eigendecomposition gives the whole GCV curve.)
@@ -22,13 +22,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.interpolate import BSpline
-from scipy.linalg import cho_factor, cho_solve, eigh
+from scipy.linalg import cho_solve
 from scipy.ndimage import uniform_filter1d
-from scipy.optimize import minimize_scalar
 from scipy.sparse import csr_array
-from scipy.stats import median_abs_deviation
 
-from .robust import tukey_weights
+from ._pspline import PSplineFit, gcv_fit, local_penalty_weights, reweighted
 
 
 @dataclass(frozen=True)
@@ -104,105 +102,15 @@ def moving_average_track(
     return Track(grid, raw, smoothed, velocity, np.gradient(velocity, step))
 
 
-#: Inflation of the effective degrees of freedom in GCV (Kim & Gu, *JRSS B* 66, 2004; mgcv's
-#: ``gamma``). Plain GCV (1.0) has a spurious minimum at near-interpolation: it took it on one
-#: trial of the seed-7 demo cohort (penalty 3e-8, the track bent by metres through a lost-track
-#: gap). 1.2 removes it and, on the seed-1 and seed-7 small cohorts, beats 1.0, 1.4 and 1.8.
-GCV_GAMMA = 1.2
-
-
-def _gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
-
-    With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
-    ``B V (I + lam mu)^-1 V^T B^T W y`` and the hat matrix's trace is ``sum 1 / (1 + lam mu)``,
-    so each GCV score costs two small products. The GCV curve can have several minima: a
-    grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
-    ``scipy.optimize.minimize_scalar`` refines ``log10 lam`` within a decade of it.
-    """
-    gram = basis.T @ (basis * w[:, None])
-    gram += 1e-9 * np.trace(gram) / gram.shape[0] * np.eye(gram.shape[0])
-    mu, vectors = eigh(penalty, gram)
-    mu = np.clip(mu, 0.0, None)
-    projected = vectors.T @ (basis.T @ (w * y))
-    fitted_basis = basis @ vectors
-    n = y.size
-
-    def score(log_lam: float) -> float:
-        shrink = 1.0 / (1.0 + 10.0**log_lam * mu)
-        dof = GCV_GAMMA * float(np.sum(shrink))
-        if dof >= n - 1:
-            return np.inf
-        residual = y - fitted_basis @ (shrink * projected)
-        return n * float(np.sum(w * residual**2)) / (n - dof) ** 2
-
-    grid = np.arange(-8.0, 4.5, 1.0)
-    scores = [score(v) for v in grid]
-    start = float(grid[int(np.argmin(scores))])
-    found = minimize_scalar(score, bounds=(max(start - 1.0, -8.0), min(start + 1.0, 4.0)), method="bounded")
-    log_lam = float(found.x) if found.fun <= min(scores) else start
-    lam = 10.0**log_lam
-    dof = float(np.sum(1.0 / (1.0 + lam * mu)))
-    return vectors @ (projected / (1.0 + lam * mu)), lam, dof
-
-
-#: Rounds of the locally adaptive penalty after the uniform one (:func:`_local_penalty_weights`). On
-#: the tuning family's 505-test cohort at 8 Hz, one, two and three rounds all read 94.33 % force
-#: accuracy; the calibrated peak's correlation 0.823, 0.847 and 0.848 (docs/methods.md).
+#: Rounds of the locally adaptive penalty after the uniform one
+#: (:func:`~estimation._pspline.local_penalty_weights`). On the tuning family's 505-test cohort at
+#: 8 Hz, one, two and three rounds all read 94.33 % force accuracy; the calibrated peak's
+#: correlation 0.823, 0.847 and 0.848 (docs/methods.md).
 ADAPTIVE_ROUNDS = 2
 #: Width (s) of the running mean that smooths the local variances of the penalised differences: one
 #: variance per difference overfits, and a push, a return or a pause lasts about a second. Chosen on
 #: the tuning family among 0.6, 1, 1.4 and 1.8 s (force 94.16, 94.33, 94.34, 94.32 % with one round).
 ADAPTIVE_WINDOW_S = 1.0
-
-
-@dataclass(frozen=True)
-class _Fit:
-    """A P-spline fit: coefficients, penalty, degrees of freedom, residual scale, normal factor."""
-
-    coefficients: np.ndarray
-    lam: float
-    dof: float
-    scale: float
-    factor: tuple
-
-
-def _gcv_fit(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> _Fit:
-    """The GCV fit under ``penalty`` (:func:`_gcv_solve`), its residuals' robust scale and normal factor."""
-    coefficients, lam, dof = _gcv_solve(basis, y, w, penalty)
-    scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
-    return _Fit(coefficients, lam, dof, scale, _normal_factor(basis, w, lam * penalty))
-
-
-def _reweighted(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray, fit: _Fit, rounds: int) -> _Fit:
-    """``fit`` after ``rounds`` of Tukey-biweight reweighting at its penalty."""
-    coefficients, scale, factor = fit.coefficients, fit.scale, fit.factor
-    for _ in range(rounds):
-        standardised = (y - basis @ coefficients) * np.sqrt(w)
-        scale = median_abs_deviation(standardised, scale="normal") + 1e-12
-        robust = w * tukey_weights(standardised / scale)
-        factor = _normal_factor(basis, robust, fit.lam * penalty)
-        coefficients = cho_solve(factor, basis.T @ (robust * y))
-    return _Fit(coefficients, fit.lam, fit.dof, scale, factor)
-
-
-def _local_penalty_weights(fit: _Fit, difference: np.ndarray, *, width: int) -> np.ndarray:
-    """Relative penalty weights of each penalised difference, from its local variance under ``fit``.
-
-    The P-spline is the posterior mean under a prior in which each difference ``d_j = (D c)_j`` of
-    the coefficients is ``N(0, sigma^2 / lam)``: one variance for the whole recording, too small for
-    a slammed return and too large for a pause. Giving each difference its own variance ``tau_j^2``,
-    the EM update is its posterior second moment, ``E[d_j^2 | y] = (D c)_j^2 + sigma^2 (D F^-1 D^T)_jj``
-    (Dempster, Laird & Rubin 1977; ``F`` the normal matrix of ``fit``). Those are smoothed by a running
-    mean over ``width`` differences, as spatially adaptive smoothers model the log variance as a
-    smooth function of time (Ruppert & Carroll 2000; Krivobokova, Crainiceanu & Kauermann 2008).
-    The weights are ``mean(tau^2) / tau_j^2``; GCV then chooses the overall penalty again.
-    """
-    spread = np.sum(difference.T * cho_solve(fit.factor, difference.T), axis=0)
-    second_moment = (difference @ fit.coefficients) ** 2 + fit.scale**2 * spread
-    local = uniform_filter1d(second_moment, width, mode="nearest")
-    typical = float(np.mean(local))
-    return typical / np.maximum(local, 1e-12 * typical)
 
 
 def spline_track(
@@ -223,14 +131,15 @@ def spline_track(
     Cubic B-splines on knots every ``knot_spacing_s`` with a difference penalty of order
     ``penalty_order`` on their coefficients (Eilers & Marx, *Statist. Sci.* 11, 1996),
     the penalty chosen by generalised cross-validation (Craven & Wahba, 1979) with the
-    degrees of freedom inflated by :data:`GCV_GAMMA`, frames
+    degrees of freedom inflated by :data:`~estimation._pspline.GCV_GAMMA`, frames
     weighted by their Fisher information, then Tukey-biweight reweighting at that penalty.
     A third-order penalty leaves constant acceleration unpenalised, so the second
     derivative (force) is not flattened towards zero. The same freedom lets the acceleration
     wander near the ends, where few frames pin the curve: there it is shrunk towards zero by
     :func:`_edge_shrinkage`. That fit is the ``uniform`` track; ``adaptive_rounds`` of
-    :func:`_local_penalty_weights` on the GCV fits before reweighting then let the penalty follow
-    the motion (light through a slam, heavy through a pause), and the last, reweighted, is the track.
+    :func:`~estimation._pspline.local_penalty_weights` on the GCV fits before reweighting then
+    let the penalty follow the motion (light through a slam, heavy through a pause), and the
+    last, reweighted, is the track.
 
     Parameters
     ----------
@@ -266,24 +175,24 @@ def spline_track(
     basis = BSpline.design_matrix(t, knots, 3).toarray()
     difference = np.diff(np.eye(basis.shape[1]), n=penalty_order, axis=0)
     penalty = difference.T @ difference
-    fit = _gcv_fit(basis, y, w, penalty)
+    fit = gcv_fit(basis, y, w, penalty)
     grid = uniform_grid(window[0], window[1], step_s)
     # The protocol starts at rest: the first half second's mean is steadier than the
     # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort).
     zero_times = np.linspace(zero_at, zero_at + 0.5, 11) if zero_at is not None else None
-    uniform = _track(knots, _reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
+    uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
     if not adaptive_rounds:
         return uniform
     width = max(1, round(ADAPTIVE_WINDOW_S / knot_spacing_s))
     for _ in range(adaptive_rounds):
-        weights = _local_penalty_weights(fit, difference, width=width)
+        weights = local_penalty_weights(fit, difference, width=width)
         penalty = difference.T @ (weights[:, None] * difference)
-        fit = _gcv_fit(basis, y, w, penalty)
-    adaptive = _track(knots, _reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
+        fit = gcv_fit(basis, y, w, penalty)
+    adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
     return replace(adaptive, uniform=uniform)
 
 
-def _track(knots: np.ndarray, fit: _Fit, grid: np.ndarray, zero_times: np.ndarray | None, frames: int) -> Track:
+def _track(knots: np.ndarray, fit: PSplineFit, grid: np.ndarray, zero_times: np.ndarray | None, frames: int) -> Track:
     """The fit on the output grid: position from its zero, derivatives, the ends' acceleration shrunk."""
     spline = BSpline(knots, fit.coefficients, 3, extrapolate=True)
     zero = float(np.mean(spline(zero_times))) if zero_times is not None else 0.0
@@ -299,13 +208,6 @@ def _track(knots: np.ndarray, fit: _Fit, grid: np.ndarray, zero_times: np.ndarra
     variance = fit.scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
     acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
     return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
-
-
-def _normal_factor(basis: np.ndarray, weights: np.ndarray, penalty: np.ndarray) -> tuple:
-    """Cholesky factor of ``B^T W B + penalty``, with a trace-relative ridge of 1e-9 for rank safety."""
-    lhs = basis.T @ (basis * weights[:, None]) + penalty
-    lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
-    return cho_factor(lhs)
 
 
 def _edge_shrinkage(acceleration: np.ndarray, variance: np.ndarray) -> np.ndarray:

@@ -8,7 +8,8 @@ from numpy.testing import assert_allclose
 from scipy.linalg import cho_factor
 
 from estimation import smoothing
-from estimation.smoothing import _edge_shrinkage, _Fit, _local_penalty_weights, spline_track
+from estimation._pspline import PSplineFit, local_penalty_weights
+from estimation.smoothing import _edge_shrinkage, spline_track
 
 
 class TestEdgeShrinkage:
@@ -75,17 +76,17 @@ class TestLocalPenaltyWeights:
         # Analytic case: first differences of c = (0, 1, 3, 3) are (1, 2, 0); with a normal matrix
         # F = I each difference's posterior variance is scale^2 (D D^T)_jj = 0.25 x 2. Second
         # moments 1.5, 4.5, 0.5, mean 13/6: weights (13/6) / moment, no running mean (width 1).
-        fit = _Fit(np.array([0.0, 1.0, 3.0, 3.0]), 1.0, 2.0, 0.5, cho_factor(np.eye(4)))
+        fit = PSplineFit(np.array([0.0, 1.0, 3.0, 3.0]), 1.0, 2.0, 0.5, cho_factor(np.eye(4)))
         difference = np.diff(np.eye(4), axis=0)
-        weights = _local_penalty_weights(fit, difference, width=1)
+        weights = local_penalty_weights(fit, difference, width=1)
         assert_allclose(weights, (13 / 6) / np.array([1.5, 4.5, 0.5]), rtol=1e-12)
 
     def test_a_running_mean_spreads_the_moments_over_the_width(self) -> None:
-        fit = _Fit(np.array([0.0, 1.0, 3.0, 3.0]), 1.0, 2.0, 0.5, cho_factor(np.eye(4)))
+        fit = PSplineFit(np.array([0.0, 1.0, 3.0, 3.0]), 1.0, 2.0, 0.5, cho_factor(np.eye(4)))
         difference = np.diff(np.eye(4), axis=0)
         # Width 3 with the ends held: (1.5 + 1.5 + 4.5) / 3, (1.5 + 4.5 + 0.5) / 3, (4.5 + 0.5 + 0.5) / 3.
         local = np.array([7.5, 6.5, 5.5]) / 3
-        assert_allclose(_local_penalty_weights(fit, difference, width=3), local.mean() / local, rtol=1e-12)
+        assert_allclose(local_penalty_weights(fit, difference, width=3), local.mean() / local, rtol=1e-12)
 
 
 def _slam_and_pause(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

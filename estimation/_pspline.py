@@ -1,0 +1,116 @@
+"""Penalised B-spline (P-spline) fits on a given basis: the GCV penalty, Tukey reweighting, local penalty weights.
+
+The implementation behind :func:`estimation.smoothing.spline_track`, which builds the basis and
+reads the fits out as a :class:`~estimation.smoothing.Track`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, eigh
+from scipy.ndimage import uniform_filter1d
+from scipy.optimize import minimize_scalar
+from scipy.stats import median_abs_deviation
+
+from .robust import tukey_weights
+
+#: Inflation of the effective degrees of freedom in GCV (Kim & Gu, *JRSS B* 66, 2004; mgcv's
+#: ``gamma``). Plain GCV (1.0) has a spurious minimum at near-interpolation: it took it on one
+#: trial of the seed-7 demo cohort (penalty 3e-8, the track bent by metres through a lost-track
+#: gap). 1.2 removes it and, on the seed-1 and seed-7 small cohorts, beats 1.0, 1.4 and 1.8.
+GCV_GAMMA = 1.2
+
+
+def gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
+
+    With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
+    ``B V (I + lam mu)^-1 V^T B^T W y`` and the hat matrix's trace is ``sum 1 / (1 + lam mu)``,
+    so each GCV score costs two small products. The GCV curve can have several minima: a
+    grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
+    ``scipy.optimize.minimize_scalar`` refines ``log10 lam`` within a decade of it.
+    """
+    gram = basis.T @ (basis * w[:, None])
+    gram += 1e-9 * np.trace(gram) / gram.shape[0] * np.eye(gram.shape[0])
+    mu, vectors = eigh(penalty, gram)
+    mu = np.clip(mu, 0.0, None)
+    projected = vectors.T @ (basis.T @ (w * y))
+    fitted_basis = basis @ vectors
+    n = y.size
+
+    def score(log_lam: float) -> float:
+        shrink = 1.0 / (1.0 + 10.0**log_lam * mu)
+        dof = GCV_GAMMA * float(np.sum(shrink))
+        if dof >= n - 1:
+            return np.inf
+        residual = y - fitted_basis @ (shrink * projected)
+        return n * float(np.sum(w * residual**2)) / (n - dof) ** 2
+
+    grid = np.arange(-8.0, 4.5, 1.0)
+    scores = [score(v) for v in grid]
+    start = float(grid[int(np.argmin(scores))])
+    found = minimize_scalar(score, bounds=(max(start - 1.0, -8.0), min(start + 1.0, 4.0)), method="bounded")
+    log_lam = float(found.x) if found.fun <= min(scores) else start
+    lam = 10.0**log_lam
+    dof = float(np.sum(1.0 / (1.0 + lam * mu)))
+    return vectors @ (projected / (1.0 + lam * mu)), lam, dof
+
+
+@dataclass(frozen=True)
+class PSplineFit:
+    """A P-spline fit: coefficients, penalty, degrees of freedom, residual scale, normal factor."""
+
+    coefficients: np.ndarray
+    lam: float
+    dof: float
+    scale: float
+    factor: tuple
+
+
+def gcv_fit(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> PSplineFit:
+    """The GCV fit under ``penalty`` (:func:`gcv_solve`), its residuals' robust scale and normal factor."""
+    coefficients, lam, dof = gcv_solve(basis, y, w, penalty)
+    scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
+    return PSplineFit(coefficients, lam, dof, scale, normal_factor(basis, w, lam * penalty))
+
+
+def reweighted(
+    basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray, fit: PSplineFit, rounds: int
+) -> PSplineFit:
+    """``fit`` after ``rounds`` of Tukey-biweight reweighting at its penalty."""
+    coefficients, scale, factor = fit.coefficients, fit.scale, fit.factor
+    for _ in range(rounds):
+        standardised = (y - basis @ coefficients) * np.sqrt(w)
+        scale = median_abs_deviation(standardised, scale="normal") + 1e-12
+        robust = w * tukey_weights(standardised / scale)
+        factor = normal_factor(basis, robust, fit.lam * penalty)
+        coefficients = cho_solve(factor, basis.T @ (robust * y))
+    return PSplineFit(coefficients, fit.lam, fit.dof, scale, factor)
+
+
+def local_penalty_weights(fit: PSplineFit, difference: np.ndarray, *, width: int) -> np.ndarray:
+    """Relative penalty weights of each penalised difference, from its local variance under ``fit``.
+
+    The P-spline is the posterior mean under a prior in which each difference ``d_j = (D c)_j`` of
+    the coefficients is ``N(0, sigma^2 / lam)``: one variance for the whole recording, too small for
+    a slammed return and too large for a pause. Giving each difference its own variance ``tau_j^2``,
+    the EM update is its posterior second moment, ``E[d_j^2 | y] = (D c)_j^2 + sigma^2 (D F^-1 D^T)_jj``
+    (Dempster, Laird & Rubin 1977; ``F`` the normal matrix of ``fit``). Those are smoothed by a running
+    mean over ``width`` differences, as spatially adaptive smoothers model the log variance as a
+    smooth function of time (Ruppert & Carroll 2000; Krivobokova, Crainiceanu & Kauermann 2008).
+    The weights are ``mean(tau^2) / tau_j^2``; GCV then chooses the overall penalty again.
+    """
+    spread = np.sum(difference.T * cho_solve(fit.factor, difference.T), axis=0)
+    second_moment = (difference @ fit.coefficients) ** 2 + fit.scale**2 * spread
+    local = uniform_filter1d(second_moment, width, mode="nearest")
+    typical = float(np.mean(local))
+    return typical / np.maximum(local, 1e-12 * typical)
+
+
+def normal_factor(basis: np.ndarray, weights: np.ndarray, penalty: np.ndarray) -> tuple:
+    """Cholesky factor of ``B^T W B + penalty``, with a trace-relative ridge of 1e-9 for rank safety."""
+    lhs = basis.T @ (basis * weights[:, None]) + penalty
+    lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
+    return cho_factor(lhs)
