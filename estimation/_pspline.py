@@ -1,4 +1,4 @@
-"""Penalised B-spline (P-spline) fits on a given basis: the GCV penalty, Tukey reweighting, local penalty weights.
+"""Penalised B-spline (P-spline) fits on a sparse basis: the GCV penalty, Tukey reweighting, local penalty weights.
 
 The implementation behind :func:`estimation.smoothing.spline_track`, which builds the basis and
 reads the fits out as a :class:`~estimation.smoothing.Track`.
@@ -12,6 +12,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve, eigh
 from scipy.ndimage import uniform_filter1d
 from scipy.optimize import minimize_scalar
+from scipy.sparse import csr_array
 from scipy.stats import median_abs_deviation
 
 from .robust import tukey_weights
@@ -23,21 +24,22 @@ from .robust import tukey_weights
 GCV_GAMMA = 1.2
 
 
-def gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
+def gcv_solve(basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
     """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
 
     With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
-    ``B V (I + lam mu)^-1 V^T B^T W y`` and the hat matrix's trace is ``sum 1 / (1 + lam mu)``,
-    so each GCV score costs two small products. The GCV curve can have several minima: a
+    ``B V s p`` with ``p = V^T B^T W y`` and ``s = (I + lam mu)^-1``, the hat matrix's trace is
+    ``sum s``, and the weighted residual sum of squares ``y^T W y - sum (2 s - s^2) p^2``, so each
+    GCV score costs a few operations on vectors of the basis' size. The GCV curve can have several minima: a
     grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
     ``scipy.optimize.minimize_scalar`` refines ``log10 lam`` within a decade of it.
     """
-    gram = basis.T @ (basis * w[:, None])
+    gram = weighted_gram(basis, w)
     gram += 1e-9 * np.trace(gram) / gram.shape[0] * np.eye(gram.shape[0])
     mu, vectors = eigh(penalty, gram)
     mu = np.clip(mu, 0.0, None)
     projected = vectors.T @ (basis.T @ (w * y))
-    fitted_basis = basis @ vectors
+    energy, squares = float(np.sum(w * y**2)), projected**2
     n = y.size
 
     def score(log_lam: float) -> float:
@@ -45,8 +47,8 @@ def gcv_solve(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarr
         dof = GCV_GAMMA * float(np.sum(shrink))
         if dof >= n - 1:
             return np.inf
-        residual = y - fitted_basis @ (shrink * projected)
-        return n * float(np.sum(w * residual**2)) / (n - dof) ** 2
+        residual = max(energy - float(np.sum((2.0 - shrink) * shrink * squares)), 0.0)
+        return n * residual / (n - dof) ** 2
 
     grid = np.arange(-8.0, 4.5, 1.0)
     scores = [score(v) for v in grid]
@@ -69,7 +71,7 @@ class PSplineFit:
     factor: tuple
 
 
-def gcv_fit(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> PSplineFit:
+def gcv_fit(basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> PSplineFit:
     """The GCV fit under ``penalty`` (:func:`gcv_solve`), its residuals' robust scale and normal factor."""
     coefficients, lam, dof = gcv_solve(basis, y, w, penalty)
     scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
@@ -77,7 +79,7 @@ def gcv_fit(basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray
 
 
 def reweighted(
-    basis: np.ndarray, y: np.ndarray, w: np.ndarray, penalty: np.ndarray, fit: PSplineFit, rounds: int
+    basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray, fit: PSplineFit, rounds: int
 ) -> PSplineFit:
     """``fit`` after ``rounds`` of Tukey-biweight reweighting at its penalty."""
     coefficients, scale, factor = fit.coefficients, fit.scale, fit.factor
@@ -109,8 +111,13 @@ def local_penalty_weights(fit: PSplineFit, difference: np.ndarray, *, width: int
     return typical / np.maximum(local, 1e-12 * typical)
 
 
-def normal_factor(basis: np.ndarray, weights: np.ndarray, penalty: np.ndarray) -> tuple:
+def normal_factor(basis: csr_array, weights: np.ndarray, penalty: np.ndarray) -> tuple:
     """Cholesky factor of ``B^T W B + penalty``, with a trace-relative ridge of 1e-9 for rank safety."""
-    lhs = basis.T @ (basis * weights[:, None]) + penalty
+    lhs = weighted_gram(basis, weights) + penalty
     lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
     return cho_factor(lhs)
+
+
+def weighted_gram(basis: csr_array, weights: np.ndarray) -> np.ndarray:
+    """``B^T W B`` of a sparse B-spline design matrix (four basis functions are non-zero at any time)."""
+    return (basis.T @ (basis * weights[:, None])).toarray()

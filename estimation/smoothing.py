@@ -172,7 +172,7 @@ def spline_track(
     lo, hi = min(t[0], window[0]), max(t[-1], window[1])
     inner = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / knot_spacing_s)), 1) + 1)
     knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
-    basis = BSpline.design_matrix(t, knots, 3).toarray()
+    basis = BSpline.design_matrix(t, knots, 3)
     difference = np.diff(np.eye(basis.shape[1]), n=penalty_order, axis=0)
     penalty = difference.T @ difference
     fit = gcv_fit(basis, y, w, penalty)
