@@ -30,8 +30,8 @@ def gcv_solve(basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarra
     With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
     ``B V s p`` with ``p = V^T B^T W y`` and ``s = (I + lam mu)^-1``, the hat matrix's trace is
     ``sum s``, and the weighted residual sum of squares ``y^T W y - sum (2 s - s^2) p^2``, so each
-    GCV score costs a few operations on vectors of the basis' size. The GCV curve can have several minima: a
-    grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
+    GCV score costs a few operations on vectors of the basis' size. The GCV curve can have
+    several minima: a grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
     ``scipy.optimize.minimize_scalar`` refines ``log10 lam`` within a decade of it.
     """
     gram = weighted_gram(basis, w)

@@ -9,9 +9,9 @@
   (P-spline, Eilers & Marx 1996) with the penalty chosen by generalised
   cross-validation (Craven & Wahba, *Numer. Math.* 31, 1979), weighted by each frame's
   Fisher information and made robust by Tukey-biweight reweighting, its penalty then made
-  to follow the motion by empirical-Bayes local variances (``estimation/_pspline.py``, the
-  fits themselves). Velocity and acceleration are the spline's own derivatives, so no finite difference amplifies the
-  noise. (``scipy.interpolate.make_smoothing_spline`` does the same for a cubic
+  to follow the motion by empirical-Bayes local variances (the fits themselves are in
+  ``estimation/_pspline.py``). Velocity and acceleration are the spline's own derivatives, so
+  no finite difference amplifies the noise. (``scipy.interpolate.make_smoothing_spline`` does the same for a cubic
   smoothing spline, but its GCV search costs about 180 ms per 35-s trial here against
   the 50-ms budget; one generalised eigendecomposition gives the whole GCV curve.)
 """
@@ -67,7 +67,7 @@ class Track:
         if lead_s:
             jerk = np.gradient(a, t) if t.size > 1 else np.zeros_like(a)
             x, raw, v, a = x + lead_s * v, raw + lead_s * v, v + lead_s * a, a + lead_s * jerk
-        uniform = self.uniform.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain) if self.uniform else None
+        uniform = self.uniform.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain) if self.uniform is not None else None
         return Track(t, gain * raw, gain * x, gain * v, gain * a, gain * self.standard_error_m, uniform)
 
 
