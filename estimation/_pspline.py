@@ -100,8 +100,9 @@ def local_penalty_weights(fit: PSplineFit, difference: np.ndarray, *, width: int
     a slammed return and too large for a pause. Giving each difference its own variance ``tau_j^2``,
     the EM update is its posterior second moment, ``E[d_j^2 | y] = (D c)_j^2 + sigma^2 (D F^-1 D^T)_jj``
     (Dempster, Laird & Rubin 1977; ``F`` the normal matrix of ``fit``). Those are smoothed by a running
-    mean over ``width`` differences, as spatially adaptive smoothers model the log variance as a
-    smooth function of time (Ruppert & Carroll 2000; Krivobokova, Crainiceanu & Kauermann 2008).
+    mean over ``width`` differences: spatially adaptive smoothers take the variance as a smooth
+    function of time (Ruppert & Carroll 2000; Krivobokova, Crainiceanu & Kauermann 2008 smooth its
+    logarithm, which read worse here: docs/methods.md).
     The weights are ``mean(tau^2) / tau_j^2``; GCV then chooses the overall penalty again.
     """
     spread = np.sum(difference.T * cho_solve(fit.factor, difference.T), axis=0)
