@@ -88,16 +88,9 @@ def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: M
         return {"estimated": None}
     if machine.peak_model is None:
         return {"estimated": interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)}
-    trial = data.trial
-    rest = force_at_rest(machine, trial.patient_mass_kg, trial.weight_mass_kg)
+    rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
     uniform = kin.track.uniform
-    uniform_force = (
-        None
-        if uniform is None
-        else get_method(kin.method).force(
-            uniform, machine=machine, patient_mass_kg=trial.patient_mass_kg, weight_mass_kg=trial.weight_mass_kg
-        )
-    )
+    uniform_force = None if uniform is None else estimate_force(replace(kin, track=uniform), data, machine=machine)
     features = peak_features(kin.track, force, rest, uniform_force_n=uniform_force)
     # A fit stored before the uniform track's peaks joined the model (December 2026) has five
     # coefficients, on the first five features: it applies to those until the machine is re-fitted.
