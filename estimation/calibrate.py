@@ -48,7 +48,8 @@ DELAY_GRID_S = np.arange(-100, 101) * 0.005
 #: Residuals (as a share of a trial's encoder variance) within this of the least count as a tie.
 DELAY_TIE = 1e-9
 #: The spline's second derivative is poorly held by data in its outermost knot spans: the peak
-#: is looked for this far inside the window (two knot spacings of the default smoother).
+#: is looked for this far inside the window (two to three knot spacings of the default smoother;
+#: at 0.3 s the tuning family's peaks read the same to the printed digit).
 PEAK_EDGE_S = 0.4
 
 

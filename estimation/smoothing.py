@@ -111,6 +111,12 @@ ADAPTIVE_ROUNDS = 2
 #: variance per difference overfits, and a push, a return or a pause lasts about a second. Chosen on
 #: the tuning family among 0.6, 1, 1.4 and 1.8 s (force 94.16, 94.33, 94.34, 94.32 % with one round).
 ADAPTIVE_WINDOW_S = 1.0
+#: Spacing of the spline's knots (s). With one penalty for the whole window, knots every 0.1 to
+#: 0.175 s gained at most 0.12 points of force over 0.2 s, which was kept as the cheaper; once the penalty
+#: adapts locally (light through a slam) the finer knots pay: on the tuning family's 505-test cohort
+#: at 8 Hz, 0.1, 0.125, 0.15, 0.175, 0.2 and 0.25 s read 94.52, 94.53, 94.55, 94.45, 94.33 and
+#: 93.77 % force accuracy (docs/methods.md).
+KNOT_SPACING_S = 0.15
 
 
 def spline_track(
@@ -120,7 +126,7 @@ def spline_track(
     *,
     window: tuple[float, float],
     step_s: float = 0.05,
-    knot_spacing_s: float = 0.2,
+    knot_spacing_s: float = KNOT_SPACING_S,
     penalty_order: int = 3,
     robust_rounds: int = 2,
     adaptive_rounds: int = ADAPTIVE_ROUNDS,
