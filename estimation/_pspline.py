@@ -24,19 +24,20 @@ from .robust import tukey_weights
 GCV_GAMMA = 1.2
 
 
-def gcv_solve(basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> tuple[np.ndarray, float, float]:
+def gcv_solve(
+    basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray, gram: np.ndarray
+) -> tuple[np.ndarray, float, float]:
     """Coefficients at the GCV-optimal penalty, by one generalised eigendecomposition.
 
-    With ``A = B^T W B`` and ``P v = mu A v`` (``V^T A V = I``), the fit at any ``lam`` is
-    ``B V s p`` with ``p = V^T B^T W y`` and ``s = (I + lam mu)^-1``, the hat matrix's trace is
-    ``sum s``, and the weighted residual sum of squares ``y^T W y - sum (2 s - s^2) p^2``, so each
-    GCV score costs a few operations on vectors of the basis' size. The GCV curve can have
-    several minima: a grid of one point per decade over ``1e-8 .. 1e4`` finds the lowest, and
-    ``scipy.optimize.minimize_scalar`` refines ``log10 lam`` within a decade of it.
+    ``gram`` is ``A = B^T W B`` (:func:`weighted_gram`). With ``P v = mu A v`` (``V^T A V = I``),
+    the fit at any ``lam`` is ``B V s p`` with ``p = V^T B^T W y`` and ``s = (I + lam mu)^-1``, the
+    hat matrix's trace is ``sum s``, and the weighted residual sum of squares
+    ``y^T W y - sum (2 s - s^2) p^2``, so each GCV score costs a few operations on vectors of the
+    basis' size. The GCV curve can have several minima: a grid of one point per decade over
+    ``1e-8 .. 1e4`` finds the lowest, and ``scipy.optimize.minimize_scalar`` refines ``log10 lam``
+    within a decade of it.
     """
-    gram = weighted_gram(basis, w)
-    gram += 1e-9 * np.trace(gram) / gram.shape[0] * np.eye(gram.shape[0])
-    mu, vectors = eigh(penalty, gram)
+    mu, vectors = eigh(penalty, _ridged(gram))
     mu = np.clip(mu, 0.0, None)
     projected = vectors.T @ (basis.T @ (w * y))
     energy, squares = float(np.sum(w * y**2)), projected**2
@@ -72,10 +73,14 @@ class PSplineFit:
 
 
 def gcv_fit(basis: csr_array, y: np.ndarray, w: np.ndarray, penalty: np.ndarray) -> PSplineFit:
-    """The GCV fit under ``penalty`` (:func:`gcv_solve`), its residuals' robust scale and normal factor."""
-    coefficients, lam, dof = gcv_solve(basis, y, w, penalty)
+    """The GCV fit under ``penalty`` (:func:`gcv_solve`), its residuals' robust scale and normal factor.
+
+    One Gram matrix serves the GCV search and the normal factor at the chosen penalty.
+    """
+    gram = weighted_gram(basis, w)
+    coefficients, lam, dof = gcv_solve(basis, y, w, penalty, gram)
     scale = median_abs_deviation((y - basis @ coefficients) * np.sqrt(w), scale="normal") + 1e-12
-    return PSplineFit(coefficients, lam, dof, scale, normal_factor(basis, w, lam * penalty))
+    return PSplineFit(coefficients, lam, dof, scale, cho_factor(_ridged(gram + lam * penalty)))
 
 
 def reweighted(
@@ -114,9 +119,12 @@ def local_penalty_weights(fit: PSplineFit, difference: np.ndarray, *, width: int
 
 def normal_factor(basis: csr_array, weights: np.ndarray, penalty: np.ndarray) -> tuple:
     """Cholesky factor of ``B^T W B + penalty``, with a trace-relative ridge of 1e-9 for rank safety."""
-    lhs = weighted_gram(basis, weights) + penalty
-    lhs += 1e-9 * np.trace(lhs) / lhs.shape[0] * np.eye(lhs.shape[0])
-    return cho_factor(lhs)
+    return cho_factor(_ridged(weighted_gram(basis, weights) + penalty))
+
+
+def _ridged(matrix: np.ndarray) -> np.ndarray:
+    """``matrix`` plus a trace-relative ridge of 1e-9 on its diagonal, for rank safety (a new array)."""
+    return matrix + 1e-9 * np.trace(matrix) / matrix.shape[0] * np.eye(matrix.shape[0])
 
 
 def weighted_gram(basis: csr_array, weights: np.ndarray) -> np.ndarray:

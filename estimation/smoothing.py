@@ -186,7 +186,8 @@ def spline_track(
     # The protocol starts at rest: the first half second's mean is steadier than the
     # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort).
     zero_times = np.linspace(zero_at, zero_at + 0.5, 11) if zero_at is not None else None
-    uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
+    curvature = _curvature_design(knots, grid)
+    uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size, curvature)
     if not adaptive_rounds:
         return uniform
     width = max(1, round(ADAPTIVE_WINDOW_S / knot_spacing_s))
@@ -194,23 +195,36 @@ def spline_track(
         weights = local_penalty_weights(fit, difference, width=width)
         penalty = difference.T @ (weights[:, None] * difference)
         fit = gcv_fit(basis, y, w, penalty)
-    adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size)
+    adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size, curvature)
     return replace(adaptive, uniform=uniform)
 
 
-def _track(knots: np.ndarray, fit: PSplineFit, grid: np.ndarray, zero_times: np.ndarray | None, frames: int) -> Track:
-    """The fit on the output grid: position from its zero, derivatives, the ends' acceleration shrunk."""
+def _curvature_design(knots: np.ndarray, grid: np.ndarray) -> csr_array:
+    """Each cubic basis function's second derivative at the grid, ``(grid, coefficients)``.
+
+    Those second derivatives are linear B-splines, four of them non-zero at any time: a sparse
+    design matrix, the same for every fit on these knots.
+    """
+    count = knots.size - 4
+    curvature = BSpline(knots, np.eye(count), 3).derivative(2)
+    linear = curvature.t.size - curvature.k - 1
+    return BSpline.design_matrix(grid, curvature.t, curvature.k, extrapolate=True) @ csr_array(curvature.c[:linear])
+
+
+def _track(
+    knots: np.ndarray, fit: PSplineFit, grid: np.ndarray, zero_times: np.ndarray | None, frames: int, second: csr_array
+) -> Track:
+    """The fit on the output grid: position from its zero, derivatives, the ends' acceleration shrunk.
+
+    ``second`` is :func:`_curvature_design` of the knots at the grid.
+    """
     spline = BSpline(knots, fit.coefficients, 3, extrapolate=True)
     zero = float(np.mean(spline(zero_times))) if zero_times is not None else 0.0
     value = spline(grid) - zero
     error = float(fit.scale * np.sqrt(fit.dof / frames))
     # The acceleration's posterior variance: the coefficients' covariance scale^2 (B^T W B + lam P)^-1
-    # (Wahba 1983) read through each basis function's second derivative at the grid. Those second
-    # derivatives are linear B-splines, four of them non-zero at any time: a sparse design matrix.
+    # (Wahba 1983) read through each basis function's second derivative at the grid.
     covariance = cho_solve(fit.factor, np.eye(fit.coefficients.size))
-    curvature = BSpline(knots, np.eye(fit.coefficients.size), 3).derivative(2)
-    count = curvature.t.size - curvature.k - 1
-    second = BSpline.design_matrix(grid, curvature.t, curvature.k, extrapolate=True) @ csr_array(curvature.c[:count])
     variance = fit.scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
     acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
     return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
