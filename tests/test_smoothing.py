@@ -61,8 +61,9 @@ def test_it_shrinks_the_acceleration_where_the_ends_leave_it_free(monkeypatch: p
     """Against the truth, with and without the shrinkage, over 40 seeded tracks.
 
     Measured (knots every 0.15 s): the ends' RMS error 0.99 m/s^2 with it against 1.69 without (the
-    true acceleration there reaches 0.95); the middle 0.0282 against 0.0283. The bounds leave room for BLAS rounding
-    and would fail if the shrinkage stopped acting at the ends (ratio 1) or reached the middle.
+    true acceleration there reaches 0.95); the middle 0.0282 against 0.0283. The bounds leave room
+    for BLAS rounding and would fail if the shrinkage stopped acting at the ends (ratio 1) or reached
+    the middle.
     """
     shrunk_edge, shrunk_middle = _acceleration_errors(40)
     monkeypatch.setattr(smoothing, "_edge_shrinkage", lambda acceleration, variance: acceleration)
@@ -122,8 +123,9 @@ def _slam_and_pause(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
 def test_the_adaptive_penalty_follows_a_slam_that_one_penalty_flattens() -> None:
     """Against the analytic truth over 20 seeded tracks, the adaptive track beside its uniform twin.
 
-    Measured (knots every 0.15 s): RMS acceleration error 1.00 against 1.47 m/s^2 (the slams reach 9.6 m/s^2), away from
-    the ends' half second. The bound fails if the adaptive penalty gained less than a tenth.
+    Measured (knots every 0.15 s): RMS acceleration error 1.00 against 1.47 m/s^2 (the slams reach
+    9.6 m/s^2), away from the ends' half second. The bound fails if the adaptive penalty gained less
+    than a tenth.
     """
     adaptive, uniform = [], []
     for seed in range(20):
