@@ -35,8 +35,10 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     acceleration peaks are attenuated, more for faster motion; a slammed return's is lost. A fit
     stored with the first five only (before December 2026) applies to those five.
 ``peak_interval_log``
-    ``(low, high)``: the 2.5 and 97.5 % quantiles of ``log(measured / estimated peak)``, the
-    95 % interval of a trial's peak force.
+    ``(low, high)``: the 95 % interval of a trial's peak force as ``log(measured / estimated
+    peak)``, a prediction interval of that log ratio over the calibration's trials, each modelled
+    without its own patient (``estimation.calibrate``). A fit stored before session 12 holds the
+    2.5 and 97.5 % quantiles of the fit's own log ratios, which are narrower.
 """
 
 from __future__ import annotations

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from estimation.calibrate import Instrumented, force_at_rest, interior_peak, leave_one_patient_out, peak_features
+from estimation.calibrate import (
+    Instrumented,
+    force_at_rest,
+    interior_peak,
+    leave_one_patient_out,
+    peak_features,
+    prediction_interval,
+)
 from estimation.force import machine_force
 from estimation.machine import Machine
 from estimation.smoothing import Track
@@ -177,3 +184,57 @@ class TestPeakFeatures:
         track = replace(_push_track(2.0, 0.3), uniform=_push_track(2.0, 0.3))
         with pytest.raises(ValueError, match="uniform_force_n"):
             peak_features(track, np.ones(track.time_s.size), 0.0)
+
+
+def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() -> None:
+    # Regression: the interval was the quantiles of the fit's own residuals, which the seven
+    # coefficients shrink; on five-patient cohorts it held the true peak in only 78-86 % of trials.
+    # Here each plate peak is the model's times a log-normal factor (sigma 0.1), every trial of
+    # its own shape, and each patient's interval is scored on that patient's own peaks. 20 seeded
+    # cohorts of six patients with three trials: 360 trials, so a coverage of 95 % reads within
+    # about 2.3 points (two binomial standard errors). It reads 93.6 %; the fit's own residuals'
+    # quantiles read 68.9 %, and the quantiles of the leave-one-patient-out residuals 84.4 % (15
+    # residuals: their extremes hold a new draw about 14 / 16 of the time).
+    held, total = 0, 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        samples = [
+            _sample(f"P{p}", 3 * p + j, lag=0.0, gain=1.0, peak_gain=1.25, offset=80.0)
+            for p in range(6)
+            for j in range(3)
+        ]
+        samples = [replace(s, peak_force_n=s.peak_force_n * math.exp(rng.normal(0.0, 0.1))) for s in samples]
+        fitted = leave_one_patient_out(samples, {s.patient for s in samples})
+        for sample in samples:
+            machine = fitted[sample.patient]
+            track = sample.track.corrected(
+                lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain
+            )
+            masses = {"patient_mass_kg": sample.patient_mass_kg, "weight_mass_kg": sample.weight_mass_kg}
+            force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine, **masses)
+            rest = force_at_rest(machine, **masses)
+            modelled = rest + peak_features(track, force, rest) @ np.asarray(machine.peak_model)
+            low, high = machine.peak_interval_log
+            held += int(modelled * math.exp(low) <= sample.peak_force_n <= modelled * math.exp(high))
+            total += 1
+    assert held / total == pytest.approx(0.95, abs=0.03)
+
+
+class TestPredictionInterval:
+    def test_it_holds_a_new_normal_draw_95_percent_of_the_time_even_from_five(self) -> None:
+        # 4,000 seeded samples of five and one more draw each: 95 % within 0.7 points (two binomial
+        # standard errors). The five's own extremes would hold it (5 - 1) / (5 + 1) = 67 % of the time.
+        rng = np.random.default_rng(12)
+        draws = rng.normal(3.0, 2.0, (4000, 6))
+        held = [low <= row[5] <= high for row in draws for low, high in [prediction_interval(row[:5])]]
+        assert np.mean(held) == pytest.approx(0.95, abs=0.007)
+
+    def test_it_is_the_mean_plus_minus_students_t_times_the_spread(self) -> None:
+        # n = 4, s = 1 (values -1.5..1.5 step 1 have variance 5/3; scaled to 1): t(0.975, 3) = 3.182446.
+        sample = np.array([-1.5, -0.5, 0.5, 1.5]) / math.sqrt(5 / 3) + 10.0
+        low, high = prediction_interval(sample)
+        assert_allclose([low, high], [10.0 - 3.182446 * math.sqrt(1.25), 10.0 + 3.182446 * math.sqrt(1.25)], rtol=1e-6)
+
+    def test_it_names_what_it_cannot_use(self) -> None:
+        with pytest.raises(ValueError, match="at least 2 finite"):
+            prediction_interval(np.array([1.0, np.nan, 2.0]))
