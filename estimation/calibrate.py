@@ -24,7 +24,7 @@ From the trials that carry an encoder and a force plate, for each patient, using
    ``log(measured / estimated)`` where each trial's estimate comes from the model fitted without
    its own patient: the interval of a trial's peak, calibrated as the model is used, on a patient
    it never saw. The fit's own residuals are smaller than a new patient's by what the seven
-   coefficients absorb, and their 2.5 and 97.5 % quantiles (the interval until session 12) held
+   coefficients absorb, and their 2.5 and 97.5 % quantiles (the interval until 2026-12-18) held
    the truth in only 78-86 % of the trials of five-patient cohorts (docs/methods.md). A gain
    alone on the largest estimated force amplified its spread with the push speed (held-out
    family: a cohort peak-force increase of +27.5 points against a true +15.5); an offset and a

@@ -37,7 +37,7 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
 ``peak_interval_log``
     ``(low, high)``: the 95 % interval of a trial's peak force as ``log(measured / estimated
     peak)``, a prediction interval of that log ratio over the calibration's trials, each modelled
-    without its own patient (``estimation.calibrate``). A fit stored before session 12 holds the
+    without its own patient (``estimation.calibrate``). A fit stored before 2026-12-18 holds the
     2.5 and 97.5 % quantiles of the fit's own log ratios, which are narrower.
 """
 
