@@ -67,6 +67,17 @@ def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) 
     assert ("Shared image motion taken out" in page) == (shared is not None)
 
 
+def test_the_trial_page_says_when_the_peak_is_not_calibrated(clinic_world, done_trial) -> None:
+    """A peak without the force plates' calibration is the smoothed force's largest value, which reads low."""
+    owner = _client(clinic_world["owner"])
+    assert done_trial.current_run.document()["machine"]["peak_model"] is None  # one trial: nothing to fit on
+    assert "Not calibrated on force plates" in owner.get(f"/trials/{done_trial.pk}/").content.decode()
+    run = done_trial.current_run
+    run.result = {**run.result, "machine": {**run.result["machine"], "peak_model": [0.0, 1.2, 0.0, 0.0, 0.0]}}
+    run.save(update_fields=["result"])
+    assert "Not calibrated on force plates" not in owner.get(f"/trials/{done_trial.pk}/").content.decode()
+
+
 def test_the_cohort_dashboard_shows_table_one(clinic_world, done_trial) -> None:
     page = _client(clinic_world["owner"]).get("/cohort/").content.decode()
     assert "Number of tests</th><td>1</td>" in page
