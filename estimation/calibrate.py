@@ -164,8 +164,8 @@ def _phase_peaks(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray
 
 
 def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tuple | None] | None:
-    """The peak model's coefficients over ``others``, and the log-ratio quantiles of their peaks modelled
-    each without its own patient (:func:`_unseen_patient_peaks`)."""
+    """The peak model's coefficients over ``others``, and the 95 % prediction interval of the log ratios
+    of their plates' peaks to the model's, each modelled without its own patient (:func:`_unseen_patient_peaks`)."""
     rows, rest, measured = [], [], []
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))

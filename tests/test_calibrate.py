@@ -192,7 +192,7 @@ def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() 
     # Here each plate peak is the model's times a log-normal factor (sigma 0.1), every trial of
     # its own shape, and each patient's interval is scored on that patient's own peaks. 20 seeded
     # cohorts of six patients with three trials: 360 trials, so a coverage of 95 % reads within
-    # about 2.3 points (two binomial standard errors). It reads 93.6 %; the fit's own residuals'
+    # about 2.3 points (two binomial standard errors; the bound allows 3). It reads 93.6 %; the fit's own residuals'
     # quantiles read 68.9 %, and the quantiles of the leave-one-patient-out residuals 84.4 % (15
     # residuals: their extremes hold a new draw about 14 / 16 of the time).
     held, total = 0, 0
