@@ -20,7 +20,7 @@ From the trials that carry an encoder and a force plate, for each patient, using
    and while it returns, the same of the track under one uniform penalty (where its penalty
    adapts locally, :func:`estimation.smoothing.spline_track`), and the squares of the track's top
    speeds, with an intercept; and
-   ``peak_interval_log``, the 95 % prediction interval (:func:`prediction_interval`) of
+   ``peak_interval_log``, the 95 % prediction interval (:func:`estimation.predictive.prediction_interval`) of
    ``log(measured / estimated)`` where each trial's estimate comes from the model fitted without
    its own patient: the interval of a trial's peak, calibrated as the model is used, on a patient
    it never saw. The fit's own residuals are smaller than a new patient's by what the seven
@@ -37,10 +37,10 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy import stats
 
 from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .machine import Machine
+from .predictive import leave_one_group_out, prediction_interval
 from .scoring import nrmse
 from .smoothing import Track
 
@@ -165,7 +165,8 @@ def _phase_peaks(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray
 
 def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tuple | None] | None:
     """The peak model's coefficients over ``others``, and the 95 % prediction interval of the log ratios
-    of their plates' peaks to the model's, each modelled without its own patient (:func:`_unseen_patient_peaks`)."""
+    of their plates' peaks to the model's, each modelled without its own patient
+    (:func:`~estimation.predictive.leave_one_group_out`)."""
     rows, rest, measured = [], [], []
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
@@ -176,7 +177,7 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     if len(rows) < features.shape[1] + 3 or not np.all(np.isfinite(features)):
         return None
     coefficients = np.linalg.lstsq(features, measured - rest)[0]
-    unseen = _unseen_patient_peaks(features, measured - rest, np.array([s.patient for s in others]))
+    unseen = leave_one_group_out(features, measured - rest, np.array([s.patient for s in others]))
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.log(measured / (rest + unseen))
     ratio = ratio[np.isfinite(ratio)]
@@ -184,37 +185,6 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     if ratio.size < 5:
         return model, None
     return model, prediction_interval(ratio)
-
-
-def prediction_interval(sample: np.ndarray, *, level: float = 0.95) -> tuple[float, float]:
-    """The interval that holds one more draw of a normal population with probability ``level``.
-
-    ``mean +- t s sqrt(1 + 1/n)``, with ``t`` Student's quantile on ``n - 1`` degrees of freedom
-    (e.g. Geisser 1993, *Predictive Inference*, ch. 2): exact for normal samples of any size, where
-    the sample's own quantiles hold a new draw less often the fewer they are (about ``(n - 1) /
-    (n + 1)`` for the extremes of ``n``).
-    """
-    sample = np.asarray(sample, dtype=float)
-    if sample.ndim != 1 or sample.size < 2 or not np.all(np.isfinite(sample)):
-        raise ValueError(f"prediction_interval needs at least 2 finite values in one dimension, got {sample.shape}")
-    half = stats.t.ppf(0.5 + level / 2, sample.size - 1) * sample.std(ddof=1) * np.sqrt(1 + 1 / sample.size)
-    return float(sample.mean() - half), float(sample.mean() + half)
-
-
-def _unseen_patient_peaks(features: np.ndarray, dynamic_peak: np.ndarray, patients: np.ndarray) -> np.ndarray:
-    """Each row's dynamic peak as modelled by least squares on the other patients' rows alone.
-
-    Leave-one-patient-out cross-validation (Stone 1974), by patient rather than by trial since a
-    patient's trials share a body and a technique. ``nan`` for a patient whose absence leaves fewer
-    rows than coefficients.
-    """
-    predicted = np.full(dynamic_peak.shape, np.nan)
-    for patient in np.unique(patients):
-        own = patients == patient
-        if np.count_nonzero(~own) >= features.shape[1]:
-            coefficients = np.linalg.lstsq(features[~own], dynamic_peak[~own])[0]
-            predicted[own] = features[own] @ coefficients
-    return predicted
 
 
 def _dynamics_terms(sample: Instrumented) -> np.ndarray | None:

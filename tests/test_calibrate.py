@@ -15,10 +15,10 @@ from estimation.calibrate import (
     interior_peak,
     leave_one_patient_out,
     peak_features,
-    prediction_interval,
 )
 from estimation.force import machine_force
 from estimation.machine import Machine
+from estimation.predictive import leave_one_group_out, prediction_interval
 from estimation.smoothing import Track
 
 MACHINE = Machine()
@@ -238,3 +238,18 @@ class TestPredictionInterval:
     def test_it_names_what_it_cannot_use(self) -> None:
         with pytest.raises(ValueError, match="at least 2 finite"):
             prediction_interval(np.array([1.0, np.nan, 2.0]))
+
+
+def test_leave_one_group_out_predicts_each_group_from_the_others_alone() -> None:
+    # y = 2 + 3 x exactly, but group "b"'s rows are shifted by 10: the others predict b on the line
+    # (to round-off), and b's shift moves the line that predicts a and c.
+    x = np.arange(9.0)
+    groups = np.repeat(["a", "b", "c"], 3)
+    y = 2.0 + 3.0 * x + np.where(groups == "b", 10.0, 0.0)
+    features = np.column_stack([np.ones_like(x), x])
+    predicted = leave_one_group_out(features, y, groups)
+    assert_allclose(predicted[groups == "b"], 2.0 + 3.0 * x[groups == "b"], atol=1e-9)
+    assert np.all(np.abs(predicted[groups != "b"] - (2.0 + 3.0 * x[groups != "b"])) > 0.5)
+    # A group whose absence leaves fewer rows than coefficients gets no prediction.
+    lonely = leave_one_group_out(features[:4], y[:4], np.array(["a", "a", "a", "b"]))
+    assert np.isnan(lonely[:3]).all() and np.isfinite(lonely[3])
