@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # make demo: migrate, create the demo login, generate and import the synthetic cohort, process it
-# with a real Celery worker on the embedded (filesystem) broker, then serve on 127.0.0.1:8000.
+# with a real Celery worker on the embedded (filesystem) broker, fit the machine from the cohort's
+# instrumented trials and process them again with it, then serve on 127.0.0.1:8000.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export DEBUG=1 ACLPRESS_VAR_DIR="${ACLPRESS_VAR_DIR:-$PWD/var/demo}"
@@ -19,6 +20,11 @@ $BIN/celery -A aclpress_web worker -B --schedule "$ACLPRESS_VAR_DIR/celerybeat-s
   --concurrency 2 > "$ACLPRESS_VAR_DIR/worker.log" 2>&1 &
 WORKER=$!
 trap 'kill $WORKER 2>/dev/null || true' EXIT
+$BIN/python manage.py wait_for_trials --timeout 600
+# The demo clinic's machine fitted from the cohort's instrumented trials, leave-one-patient-out, and
+# the trials estimated again with it: the calibrated peak and its 95 % interval, as a clinic with a
+# force plate would see them.
+$BIN/python manage.py fit_machines "Demo clinic" "$USER_NAME"
 $BIN/python manage.py wait_for_trials --timeout 600
 
 echo

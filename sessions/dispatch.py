@@ -55,14 +55,22 @@ def reprocess_machine(machine: Machine, user) -> int:
     return queued
 
 
-def enqueue_fit(machine: Machine, user) -> MachineFit | None:
-    """Queue a new version of the machine's fit, audited; ``None`` while another is queued or running."""
+def enqueue_fit(machine: Machine, user, *, here: bool = False) -> MachineFit | None:
+    """Queue a new version of the machine's fit, audited; ``None`` while another is queued or running.
+
+    ``here`` runs the fit in the calling process instead of on a worker (``manage.py fit_machines``,
+    which ``make demo`` calls with the worker busy on the cohort's trials).
+    """
     if MachineFit.pending(machine) is not None:
         return None
     with transaction.atomic():
         fit = MachineFit.start(machine, user)
         AuditEvent.record_clinic(user, machine.clinic_id, AuditEvent.CHANGE, f"machine {machine.pk} fit queued")
-    transaction.on_commit(lambda: _send_fit(fit.pk))
+    if here:
+        fit_machine(fit.pk)
+        fit.refresh_from_db()
+    else:
+        transaction.on_commit(lambda: _send_fit(fit.pk))
     return fit
 
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import io
 from datetime import timedelta
 from unittest import mock
 
 import pytest
-from django.core.management import call_command
+from django.core.management import CommandError, call_command
 from django.test import Client
 from django.utils import timezone
 
@@ -79,6 +80,19 @@ def test_it_fits_versions_adopts_on_evidence_and_audits(cohort_clinic) -> None:
     page.force_login(cohort_clinic["colleague"])
     html = page.get(f"/machines/{fit.machine_id}/").content.decode()
     assert "fit v2</strong>" in html and 'data-chart="chart-fit"' in html
+
+
+def test_the_fit_machines_command_fits_here_and_queues_the_trials_again(cohort_clinic) -> None:
+    """``make demo``'s step: the fit runs in the command's process, then the adopted fit's trials are re-queued."""
+    out = io.StringIO()
+    call_command("fit_machines", "Clinic A", "owner", stdout=out)
+    fit = MachineFit.objects.get()
+    assert fit.status == MachineFit.DONE and fit.adopted and len(fit.trial_ids) == 50
+    assert "fit v1 adopted, 50 trials queued again" in out.getvalue()
+    assert Trial.objects.filter(status=Trial.QUEUED).count() == 50
+    assert AuditEvent.objects.filter(what=f"machine {fit.machine_id}: 50 trials queued again").exists()
+    with pytest.raises(CommandError, match="administers no machine"):
+        call_command("fit_machines", "Clinic A", "colleague")  # a therapist, not the clinic's admin
 
 
 def test_a_fit_that_does_not_lower_the_held_out_error_is_not_adopted(clinic_world) -> None:
