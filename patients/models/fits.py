@@ -111,11 +111,15 @@ class MachineFit(models.Model):
         self.adopted = found.improves and self.pooled is not None
         with transaction.atomic():
             self.save()
-            outcome = "adopted" if self.adopted else "not adopted: it did not lower the held-out force error"
-            what = f"machine {self.machine_id} fit v{self.version} {outcome}"
+            what = f"machine {self.machine_id} fit v{self.version} {self.outcome}"
             AuditEvent.record_clinic(self.created_by, self.machine.clinic_id, AuditEvent.CHANGE, what)
             if self.adopted:
                 Machine.objects.filter(pk=self.machine_id).update(adopted_fit=self)
+
+    @property
+    def outcome(self) -> str:
+        """What became of a done fit, as its audit event and ``manage.py fit_machines`` say it."""
+        return "adopted" if self.adopted else "not adopted: it did not lower the held-out force error"
 
     def fields_for(self, patient_id: int) -> dict | None:
         return self.per_patient.get(str(patient_id), self.pooled)

@@ -28,10 +28,6 @@ class Command(BaseCommand):
                 self.stdout.write(f"{machine.name}: a fit is already queued or running")
             elif fit.status != MachineFit.DONE:
                 self.stdout.write(f"{machine.name}: fit v{fit.version} {fit.status}: {fit.error}")
-            elif not fit.adopted:
-                self.stdout.write(
-                    f"{machine.name}: fit v{fit.version} not adopted: it did not lower the held-out error"
-                )
             else:
-                queued = reprocess_machine(machine, user)
-                self.stdout.write(f"{machine.name}: fit v{fit.version} adopted, {queued} trials queued again")
+                queued = f", {reprocess_machine(machine, user)} trials queued again" if fit.adopted else ""
+                self.stdout.write(f"{machine.name}: fit v{fit.version} {fit.outcome}{queued}")
