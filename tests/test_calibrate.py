@@ -129,17 +129,22 @@ def test_the_lead_undoes_a_first_order_lag() -> None:
     assert_allclose(camera.acceleration_mps2[inner], sled.acceleration_mps2[inner], atol=bound)
 
 
+def _modelled_peak(sample: Instrumented, machine: Machine) -> float:
+    """The calibrated peak of ``sample`` under ``machine``, as the result document computes it."""
+    track = sample.track.corrected(lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain)
+    masses = {"patient_mass_kg": sample.patient_mass_kg, "weight_mass_kg": sample.weight_mass_kg}
+    force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine, **masses)
+    rest = force_at_rest(machine, **masses)
+    return float(rest + peak_features(track, force, rest) @ np.asarray(machine.peak_model))
+
+
 def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() -> None:
     samples = [
         _sample(f"P{p}", k, lag=0.06, gain=1.0 / 0.9, peak_gain=1.25, offset=80.0) for p in range(5) for k in range(3)
     ]
     machine = leave_one_patient_out(samples, {"P0"})["P0"]
     for sample in (s for s in samples if s.patient == "P0"):
-        track = sample.track.corrected(lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain)
-        force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine,
-                              patient_mass_kg=sample.patient_mass_kg, weight_mass_kg=sample.weight_mass_kg)  # fmt: skip
-        rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)
-        modelled = rest + peak_features(track, force, rest) @ np.asarray(machine.peak_model)
+        modelled = _modelled_peak(sample, machine)
         # Exact tracks, a plate peak 80 N + 1.25 x the model's: within 1 % (the 50-ms grid samples the peak).
         assert modelled == pytest.approx(sample.peak_force_n, rel=0.01)
 
@@ -207,13 +212,7 @@ def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() 
         fitted = leave_one_patient_out(samples, {s.patient for s in samples})
         for sample in samples:
             machine = fitted[sample.patient]
-            track = sample.track.corrected(
-                lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain
-            )
-            masses = {"patient_mass_kg": sample.patient_mass_kg, "weight_mass_kg": sample.weight_mass_kg}
-            force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine, **masses)
-            rest = force_at_rest(machine, **masses)
-            modelled = rest + peak_features(track, force, rest) @ np.asarray(machine.peak_model)
+            modelled = _modelled_peak(sample, machine)
             low, high = machine.peak_interval_log
             held += int(modelled * math.exp(low) <= sample.peak_force_n <= modelled * math.exp(high))
             total += 1
