@@ -15,7 +15,8 @@ From the trials that carry an encoder and a force plate, for each patient, using
 2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
    corrected by that lag and gain, each trial screened (once, on its own data) by its force NRMSE
    under the stored machine.
-3. ``peak_model``: the plates' dynamic peak (above the force at rest) by least squares on
+3. ``peak_model``: the plates' dynamic peak (above the force at rest) by least squares, each
+   trial weighted by 1 / its plate's peak (:func:`_peak_terms`: unbiased in ratio), on
    :func:`peak_features` of the estimated force: its largest dynamic part while the sled rises
    and while it returns, the same of the track under one uniform penalty (where its penalty
    adapts locally, :func:`estimation.smoothing.spline_track`), and the squares of the track's top
@@ -40,7 +41,7 @@ import numpy as np
 
 from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .machine import Machine
-from .predictive import leave_one_group_out, prediction_interval
+from .predictive import leave_one_group_out, prediction_interval, weighted_lstsq
 from .scoring import nrmse
 from .smoothing import Track
 
@@ -168,6 +169,8 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     of their plates' peaks to the model's, each modelled without its own patient
     (:func:`~estimation.predictive.leave_one_group_out`)."""
     rows, rest, measured = [], [], []
+    # The fit weighs each trial by 1 / its plate's peak, so a peak that is not positive is no reading.
+    others = [s for s in others if s.peak_force_n > 0]
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
         uniform = None if sample.track.uniform is None else _force(sample, machine, sample.track.uniform)
@@ -176,8 +179,12 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     features, rest, measured = np.array(rows), np.asarray(rest), np.asarray(measured)
     if len(rows) < features.shape[1] + 3 or not np.all(np.isfinite(features)):
         return None
-    coefficients = np.linalg.lstsq(features, measured - rest)[0]
-    unseen = leave_one_group_out(features, measured - rest, np.array([s.patient for s in others]))
+    # Weights 1 / peak make the intercept's normal equation sum((estimate - peak) / peak) = 0:
+    # the fit is unbiased in ratio, the way a peak's error is stated (docs/methods.md).
+    weights = 1.0 / measured
+    coefficients = weighted_lstsq(features, measured - rest, weights)
+    groups = np.array([s.patient for s in others])
+    unseen = leave_one_group_out(features, measured - rest, groups, weights=weights)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.log(measured / (rest + unseen))
     ratio = ratio[np.isfinite(ratio)]

@@ -12,7 +12,9 @@ import numpy as np
 from scipy import stats
 
 
-def leave_one_group_out(features: np.ndarray, target: np.ndarray, groups: np.ndarray) -> np.ndarray:
+def leave_one_group_out(
+    features: np.ndarray, target: np.ndarray, groups: np.ndarray, *, weights: np.ndarray | None = None
+) -> np.ndarray:
     """Each row's target as predicted by least squares on the rows of the other groups alone.
 
     Leave-one-group-out cross-validation (Stone 1974), by group rather than by row where a group's
@@ -26,6 +28,8 @@ def leave_one_group_out(features: np.ndarray, target: np.ndarray, groups: np.nda
         What the least squares fits.
     groups : ndarray, shape (n,)
         Each row's group label.
+    weights : ndarray, shape (n,), optional
+        Positive weights of the rows in the least squares (:func:`weighted_lstsq`); equal if omitted.
 
     Returns
     -------
@@ -35,13 +39,35 @@ def leave_one_group_out(features: np.ndarray, target: np.ndarray, groups: np.nda
     features, target, groups = np.asarray(features, dtype=float), np.asarray(target, dtype=float), np.asarray(groups)
     if features.ndim != 2 or target.shape != (features.shape[0],) or groups.shape != target.shape:
         raise ValueError(f"features {features.shape}, target {target.shape} and groups {groups.shape} must agree")
+    weights = np.ones(target.shape) if weights is None else np.asarray(weights, dtype=float)
     predicted = np.full(target.shape, np.nan)
     for group in np.unique(groups):
         own = groups == group
         if np.count_nonzero(~own) >= features.shape[1]:
-            coefficients = np.linalg.lstsq(features[~own], target[~own])[0]
+            coefficients = weighted_lstsq(features[~own], target[~own], weights[~own])
             predicted[own] = features[own] @ coefficients
     return predicted
+
+
+def weighted_lstsq(features: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The coefficients that minimise ``sum(weights * (features @ b - target)^2)``.
+
+    Parameters
+    ----------
+    features : ndarray, shape (n, p)
+    target : ndarray, shape (n,)
+    weights : ndarray, shape (n,)
+        Positive; the rows are scaled by their square roots and solved by :func:`numpy.linalg.lstsq`.
+
+    Returns
+    -------
+    ndarray, shape (p,)
+    """
+    features, target, weights = (np.asarray(a, dtype=float) for a in (features, target, weights))
+    if weights.shape != target.shape or not np.all(weights > 0):
+        raise ValueError(f"weights {weights.shape} must be positive, one per row of target {target.shape}")
+    root = np.sqrt(weights)
+    return np.linalg.lstsq(features * root[:, None], target * root)[0]
 
 
 def prediction_interval(sample: np.ndarray, *, level: float = 0.95) -> tuple[float, float]:

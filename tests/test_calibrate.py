@@ -18,7 +18,7 @@ from estimation.calibrate import (
 )
 from estimation.force import machine_force
 from estimation.machine import Machine
-from estimation.predictive import leave_one_group_out, prediction_interval
+from estimation.predictive import leave_one_group_out, prediction_interval, weighted_lstsq
 from estimation.smoothing import Track
 
 MACHINE = Machine()
@@ -197,9 +197,10 @@ def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() 
     # Here each plate peak is the model's times a log-normal factor (sigma 0.1), every trial of
     # its own shape, and each patient's interval is scored on that patient's own peaks. 20 seeded
     # cohorts of six patients with three trials: 360 trials, so a coverage of 95 % reads within
-    # about 2.3 points (two binomial standard errors; the bound allows 3). It reads 93.6 %; the fit's own residuals'
-    # quantiles read 68.9 %, and the quantiles of the leave-one-patient-out residuals 84.4 % (15
-    # residuals: their extremes hold a new draw about 14 / 16 of the time).
+    # about 2.3 points (two binomial standard errors; the bound allows 3). It reads 92.8 % (93.6 %
+    # before the fit was weighted by 1 / peak, the test below); the fit's own residuals' quantiles
+    # read 68.9 %, and the quantiles of the leave-one-patient-out residuals 84.4 % (15 residuals:
+    # their extremes hold a new draw about 14 / 16 of the time).
     held, total = 0, 0
     for seed in range(20):
         rng = np.random.default_rng(seed)
@@ -217,6 +218,50 @@ def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() 
             held += int(modelled * math.exp(low) <= sample.peak_force_n <= modelled * math.exp(high))
             total += 1
     assert held / total == pytest.approx(0.95, abs=0.03)
+
+
+def test_the_peak_model_is_unbiased_in_ratio_on_a_new_patient() -> None:
+    # Regression: the peak model was fitted by ordinary least squares, unbiased in newtons; but a
+    # peak's error is stated as estimate / plate - 1, whose mean is then about the ratios' variance
+    # above zero (Jensen's inequality; +1.1 % on the held-out benchmark, +3.5 % on a five-patient
+    # cohort). Each plate peak here is the model's times a log-normal factor (sigma 0.2), 20
+    # seeded cohorts of six patients with three trials, each patient's peaks modelled without
+    # them: 360 ratios, whose mean has a standard error of about 1 point. The weighted fit reads
+    # +0.07 %, the ordinary one +2.85 %; the bound is the issue's 1.5 points.
+    ratios = []
+    for seed in range(20):
+        rng = np.random.default_rng(100 + seed)
+        samples = [
+            _sample(f"P{p}", 3 * p + j, lag=0.0, gain=1.0, peak_gain=1.25, offset=80.0)
+            for p in range(6)
+            for j in range(3)
+        ]
+        samples = [replace(s, peak_force_n=s.peak_force_n * math.exp(rng.normal(0.0, 0.2))) for s in samples]
+        fitted = leave_one_patient_out(samples, {s.patient for s in samples})
+        ratios += [_modelled_peak(s, fitted[s.patient]) / s.peak_force_n for s in samples]
+    assert np.mean(ratios) - 1.0 == pytest.approx(0.0, abs=0.015)
+
+
+class TestWeightedLstsq:
+    def test_it_solves_the_weighted_normal_equations(self) -> None:
+        rng = np.random.default_rng(5)
+        features, target, weights = rng.normal(size=(30, 4)), rng.normal(size=30), rng.uniform(0.1, 3.0, 30)
+        expected = np.linalg.solve(features.T @ (weights[:, None] * features), features.T @ (weights * target))
+        assert_allclose(weighted_lstsq(features, target, weights), expected, rtol=1e-10)  # two exact solutions
+        assert_allclose(weighted_lstsq(features, target, np.ones(30)), np.linalg.lstsq(features, target)[0], rtol=1e-12)
+
+    def test_with_an_intercept_and_weights_one_over_the_target_its_mean_ratio_is_one(self) -> None:
+        # The intercept's normal equation is sum((fit - y) / y) = 0: mean(fit / y) = 1, to round-off.
+        rng = np.random.default_rng(6)
+        x = rng.uniform(0.0, 1.0, (40, 2))
+        target = np.exp(rng.normal(1.0 + x @ [0.5, -0.3], 0.3))
+        features = np.column_stack([np.ones(40), x])
+        fit = features @ weighted_lstsq(features, target, 1.0 / target)
+        assert np.mean(fit / target) == pytest.approx(1.0, abs=1e-12)
+
+    def test_it_names_weights_it_cannot_use(self) -> None:
+        with pytest.raises(ValueError, match="must be positive"):
+            weighted_lstsq(np.ones((3, 1)), np.ones(3), np.array([1.0, 0.0, 1.0]))
 
 
 class TestPredictionInterval:
