@@ -3,7 +3,8 @@
 The calibration (:mod:`estimation.calibrate`) fits its peak model on other patients' plates and
 states a 95 % interval for a new patient's peak. The fit's own residuals understate that error by
 what its coefficients absorb, and a small sample's quantiles hold one more draw less often than
-their level says; these two functions are the remedies.
+their level says; :func:`leave_one_group_out` and :func:`prediction_interval` are the remedies.
+:func:`weighted_lstsq` is the fit itself, weighted so that the peak is unbiased in ratio.
 """
 
 from __future__ import annotations
