@@ -191,6 +191,16 @@ class TestPeakFeatures:
             peak_features(track, np.ones(track.time_s.size), 0.0)
 
 
+def _scattered_cohort(seed: int, *, sigma: float) -> tuple[list[Instrumented], dict[str, Machine]]:
+    """Six patients with three trials, each plate peak the model's times a log-normal factor; and their fits."""
+    rng = np.random.default_rng(seed)
+    samples = [
+        _sample(f"P{p}", 3 * p + j, lag=0.0, gain=1.0, peak_gain=1.25, offset=80.0) for p in range(6) for j in range(3)
+    ]
+    samples = [replace(s, peak_force_n=s.peak_force_n * math.exp(rng.normal(0.0, sigma))) for s in samples]
+    return samples, leave_one_patient_out(samples, {s.patient for s in samples})
+
+
 def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() -> None:
     # Regression: the interval was the quantiles of the fit's own residuals, which the seven
     # coefficients shrink; on five-patient cohorts it held the true peak in only 78-86 % of trials.
@@ -203,14 +213,7 @@ def test_the_peaks_interval_holds_a_new_patients_peaks_95_percent_of_the_time() 
     # their extremes hold a new draw about 14 / 16 of the time).
     held, total = 0, 0
     for seed in range(20):
-        rng = np.random.default_rng(seed)
-        samples = [
-            _sample(f"P{p}", 3 * p + j, lag=0.0, gain=1.0, peak_gain=1.25, offset=80.0)
-            for p in range(6)
-            for j in range(3)
-        ]
-        samples = [replace(s, peak_force_n=s.peak_force_n * math.exp(rng.normal(0.0, 0.1))) for s in samples]
-        fitted = leave_one_patient_out(samples, {s.patient for s in samples})
+        samples, fitted = _scattered_cohort(seed, sigma=0.1)
         for sample in samples:
             machine = fitted[sample.patient]
             modelled = _modelled_peak(sample, machine)
@@ -230,14 +233,7 @@ def test_the_peak_model_is_unbiased_in_ratio_on_a_new_patient() -> None:
     # +0.07 %, the ordinary one +2.85 %; the bound is the issue's 1.5 points.
     ratios = []
     for seed in range(20):
-        rng = np.random.default_rng(100 + seed)
-        samples = [
-            _sample(f"P{p}", 3 * p + j, lag=0.0, gain=1.0, peak_gain=1.25, offset=80.0)
-            for p in range(6)
-            for j in range(3)
-        ]
-        samples = [replace(s, peak_force_n=s.peak_force_n * math.exp(rng.normal(0.0, 0.2))) for s in samples]
-        fitted = leave_one_patient_out(samples, {s.patient for s in samples})
+        samples, fitted = _scattered_cohort(100 + seed, sigma=0.2)
         ratios += [_modelled_peak(s, fitted[s.patient]) / s.peak_force_n for s in samples]
     assert np.mean(ratios) - 1.0 == pytest.approx(0.0, abs=0.015)
 
