@@ -67,13 +67,16 @@ def test_the_default_method_beats_the_paper_method_against_the_truth(
         assert 100 - default[key] <= 0.65 * (100 - paper[key]), key
     for key in ("reps_accuracy_pct", "symmetry_accuracy_pct"):
         assert default[key] >= paper[key], key
-    # The peak force is calibrated on the other patients' plates: unbiased within a few percent.
-    assert abs(scores["default"]["peak_force"]["bias_pct"]) < 6.0
-    # Its 95 % interval holds the truth in 94-95 % of the 505-test cohorts' trials (`bench`). Here it is
-    # fitted on four patients' plates and checked on 50 trials, so it varies by patient: measured
-    # 78 % (tuning) with the shoulders on the sled and 80 % before, when the narrower residuals moved
-    # one trial out. An interval that lost its width holds well under half.
-    assert 70.0 <= scores["default"]["peak_force"]["interval_coverage_pct"] <= 100.0
+    # The peak force is calibrated on the other patients' plates, unbiased in ratio: measured +0.7 %
+    # (tuning) and -1.6 % (held out). On 50 trials the mean ratio error has a standard error of about
+    # 1.3 points; the bound is over two of them.
+    assert abs(scores["default"]["peak_force"]["bias_pct"]) < 3.0
+    # Its 95 % interval holds the truth in 95-97 % of the 505-test cohorts' trials (`bench`). Here it is
+    # fitted on four patients' plates and checked on 50 trials: measured 92 % (tuning) and 100 % (held
+    # out). 85 % is about three binomial standard errors below 95; the interval of the fit's own
+    # residuals' quantiles (before session 12) read 78 % on the tuning cohort, and one that lost its
+    # width holds well under half.
+    assert 85.0 <= scores["default"]["peak_force"]["interval_coverage_pct"] <= 100.0
 
 
 def test_it_calibrates_leave_one_patient_out_and_says_so(results: dict[str, dict], small_cohort: Path) -> None:
