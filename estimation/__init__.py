@@ -10,7 +10,8 @@ only what this module exports:
   :func:`refuse_unnamed`, :func:`member_kind`, :func:`read_cohort`, :func:`read_time_series` - checking and
   reading what a clinic uploads;
 - :func:`parse_calibration`, :func:`parse_pose_regions` - the machine profile's files and fields;
-- :class:`TrialSummary`, :func:`table_one`, :func:`cohort_trends`, :func:`patient_weeks` - the summaries;
+- :class:`TrialSummary`, :func:`table_one`, :func:`cohort_trends`, :func:`patient_weeks` - the summaries,
+  and :func:`trend_text` - a trend in one line;
 - :func:`limb_symmetry_index`, :func:`minimal_detectable_change`,
   :func:`percent_symmetry` - return-to-sport criteria and eq. 4's symmetry;
 - :func:`trial_channels`, :func:`write_c3d` - a trial as C3D;
@@ -55,6 +56,7 @@ from .pipeline import estimate_kinematics, run_trial
 from .repetitions import percent_symmetry
 from .result import build_result, measure
 from .summary import TREND_LOAD_BW, TrialSummary, cohort_trends, patient_weeks, same_load, table_one
+from .trends import trend_text
 
 __all__ = [
     "FITTED_FIELDS",
@@ -94,6 +96,7 @@ __all__ = [
     "run_trial",
     "same_load",
     "table_one",
+    "trend_text",
     "trial_channels",
     "validate_bundle",
     "with_fit",

@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import linregress
+from scipy.stats import linregress, t
+
+#: Level of the confidence interval stated with each trend's increase.
+TREND_CONFIDENCE = 0.95
 
 
 @dataclass(frozen=True)
@@ -24,13 +27,16 @@ class Trend:
     intercept: float
     r2: float | None
     increase_pct: float
+    #: The 95 % confidence interval of ``increase_pct``; ``None`` from two weeks (no residual left).
+    increase_ci_pct: tuple[float, float] | None = None
 
-    def to_dict(self) -> dict[str, float | None]:
+    def to_dict(self) -> dict[str, object]:
         return {
             "slope_per_week": self.slope_per_week,
             "intercept": self.intercept,
             "r2": self.r2,
             "increase_pct": self.increase_pct,
+            "increase_ci_pct": list(self.increase_ci_pct) if self.increase_ci_pct else None,
         }
 
 
@@ -39,7 +45,11 @@ def linear_trend(weeks: ArrayLike, values: ArrayLike) -> Trend | None:
 
     ``increase_pct`` is ``100 * slope * (last week - first week)``: the change over the
     study in percentage points of the normalised scale. ``r2`` is the squared correlation,
-    ``None`` when the values do not vary. Returns ``None`` with fewer than two distinct weeks.
+    ``None`` when the values do not vary. ``increase_ci_pct`` is its confidence interval at
+    :data:`TREND_CONFIDENCE`, ``slope +- t(n - 2) stderr`` scaled alike (the regression's
+    sampling error, e.g. Draper & Smith, *Applied Regression Analysis*, sec. 1.4); it treats
+    the values as exact measurements around a line, so it does not hold an estimator's own
+    systematic error. Returns ``None`` with fewer than two distinct weeks.
     """
     weeks = np.asarray(weeks, dtype=float)
     values = np.asarray(values, dtype=float)
@@ -47,7 +57,26 @@ def linear_trend(weeks: ArrayLike, values: ArrayLike) -> Trend | None:
         return None
     fit = linregress(weeks, values)
     r2 = None if np.ptp(values) == 0 else float(fit.rvalue**2)
-    return Trend(float(fit.slope), float(fit.intercept), r2, float(100.0 * fit.slope * (weeks.max() - weeks.min())))
+    span = 100.0 * (weeks.max() - weeks.min())
+    interval = None
+    if weeks.size > 2:
+        # linregress leaves the standard error nan for flat values, which lie on their line exactly.
+        stderr = 0.0 if r2 is None else fit.stderr
+        half = float(t.ppf(0.5 + TREND_CONFIDENCE / 2, weeks.size - 2) * stderr)
+        interval = (span * (fit.slope - half), span * (fit.slope + half))
+    return Trend(float(fit.slope), float(fit.intercept), r2, float(span * fit.slope), interval)
+
+
+def trend_text(line: dict[str, object], *, r_squared: str = "r²") -> str:
+    """A trend document's increase, its confidence interval where it has one, and r^2, for a legend.
+
+    ``+7.2 pp (95 % CI -6.4 to +20.8), r² 0.72``; ``r_squared`` names the last (``r2`` for a font
+    without the superscript).
+    """
+    r2 = "n/a" if line["r2"] is None else f"{line['r2']:.2f}"
+    interval = line.get("increase_ci_pct")
+    stated = f" ({100 * TREND_CONFIDENCE:.0f} % CI {interval[0]:+.1f} to {interval[1]:+.1f})" if interval else ""
+    return f"{line['increase_pct']:+.1f} pp{stated}, {r_squared} {r2}"
 
 
 def normalise_by_patient_max(records: list[tuple[str, int, float]]) -> list[tuple[str, int, float]]:
@@ -75,13 +104,15 @@ def weekly_means(records: list[tuple[str, int, float]]) -> tuple[list[int], list
 
 
 def trend_document(records: list[tuple[str, int, float]]) -> dict[str, object] | None:
-    """``{"weeks", "mean", "slope_per_week", "intercept", "r2", "increase_pct"}`` of normalised records."""
+    """``{"weeks", "mean"}`` of normalised records, and their :class:`Trend`'s fields (``None`` without one)."""
     if not records:
         return None
     weeks, means = weekly_means(normalise_by_patient_max(records))
     trend = linear_trend(np.array(weeks), np.array(means))
     document: dict[str, object] = {"weeks": weeks, "mean": means}
     document.update(
-        trend.to_dict() if trend else {"slope_per_week": None, "intercept": None, "r2": None, "increase_pct": None}
+        trend.to_dict()
+        if trend
+        else {"slope_per_week": None, "intercept": None, "r2": None, "increase_pct": None, "increase_ci_pct": None}
     )
     return document

@@ -8,6 +8,8 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.utils import PlotlyJSONEncoder
 
+from estimation import trend_text
+
 COLOURS = {"estimated": "#c0392b", "measured": "#7f8c8d"}
 
 
@@ -96,14 +98,13 @@ def progress_figure(weeks: list[dict], trend: dict, key: str, title: str, *, mdc
         figure.add_trace(marker)
         line = trend.get(key, {}).get(side)
         if line and x and line["slope_per_week"] is not None:  # one week has no trend
-            r2 = "n/a" if line["r2"] is None else f"{line['r2']:.2f}"
             figure.add_trace(
                 go.Scatter(
                     x=[min(x), max(x)],
                     y=[line["intercept"] + line["slope_per_week"] * w for w in (min(x), max(x))],
                     mode="lines",
                     line={"dash": "dot", "color": COLOURS[side]},
-                    name=f"{side} trend: {line['increase_pct']:+.1f} pp, r² {r2}",
+                    name=f"{side} trend: {trend_text(line)}",
                 )
             )
     if mdc95 is not None:

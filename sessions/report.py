@@ -22,6 +22,7 @@ from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import mm
 from reportlab.platypus import Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
+from estimation import trend_text
 from patients.models import Patient
 
 from .criteria import detectable_changes, patient_criteria
@@ -80,8 +81,7 @@ def _legend(trend: dict, key: str) -> Legend:
         line = trend.get(key, {}).get(side)
         label = side
         if line and line["slope_per_week"] is not None:
-            r2 = "n/a" if line["r2"] is None else f"{line['r2']:.2f}"
-            label = f"{side}: {line['increase_pct']:+.1f} pp, r2 {r2}"
+            label = f"{side}: {trend_text(line, r_squared='r2')}"
         entries.append((colour, label))
     legend.colorNamePairs = entries
     return legend
