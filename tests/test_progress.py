@@ -73,6 +73,7 @@ def test_progress_follows_the_contract(clinic_world, history) -> None:
     trend = doc["trend"]["reps_normalized"]["estimated"]
     assert trend["slope_per_week"] == pytest.approx(expected.slope_per_week, rel=1e-12)
     assert trend["r2"] == pytest.approx(expected.r2, rel=1e-12)
+    assert trend["increase_ci_pct"] == pytest.approx(list(expected.increase_ci_pct), rel=1e-12)  # optional field
 
 
 def test_progress_selects_load_and_leg_and_exports_csv(clinic_world, history) -> None:
