@@ -63,7 +63,7 @@ def linear_trend(weeks: ArrayLike, values: ArrayLike) -> Trend | None:
         # linregress leaves the standard error nan for flat values, which lie on their line exactly.
         stderr = 0.0 if r2 is None else fit.stderr
         half = float(t.ppf(0.5 + TREND_CONFIDENCE / 2, weeks.size - 2) * stderr)
-        interval = (span * (fit.slope - half), span * (fit.slope + half))
+        interval = (float(span * (fit.slope - half)), float(span * (fit.slope + half)))
     return Trend(float(fit.slope), float(fit.intercept), r2, float(span * fit.slope), interval)
 
 
