@@ -10,7 +10,7 @@ from django.core.paginator import Paginator
 from django.db.models import Count, Max, Q
 from django.shortcuts import get_object_or_404, render
 
-from estimation import DetectableChange
+from estimation import DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
@@ -129,6 +129,21 @@ def _dated(criteria: dict | None, sessions) -> dict | None:
     return criteria
 
 
+#: The charted trends a page reads out where they cannot be told from no change.
+_TREND_NAMES = {"reps_normalized": "repetitions", "peak_force_normalized": "peak force"}
+
+
+def _unreadable_trends(trend: dict) -> list[str]:
+    """The estimated trends whose 95 % interval spans zero, each named with its legend's text."""
+    unreadable = []
+    for key, name in _TREND_NAMES.items():
+        line = trend.get(key, {}).get("estimated") or {}
+        interval = line.get("increase_ci_pct")
+        if interval and interval[0] <= 0.0 <= interval[1]:
+            unreadable.append(f"{name} ({trend_text(line)})")
+    return unreadable
+
+
 def _mdc(change: DetectableChange | None) -> float | None:
     return change.mdc95 if change else None
 
@@ -157,6 +172,7 @@ def patient_detail(request, pk: int):
         "load": load,
         "leg": progress["leg"],
         "threshold": threshold,
+        "unreadable_trends": _unreadable_trends(trend),
         "charts": {
             "chart-reps": to_json(
                 progress_figure(weeks, trend, "reps_normalized", "Repetitions, normalised", mdc95=_mdc(changes["reps"]))

@@ -7,6 +7,7 @@ import datetime
 import io
 
 import pytest
+from django.test import Client
 
 from estimation.trends import linear_trend
 from patients.models import Patient
@@ -230,3 +231,15 @@ def test_the_patient_page_gives_the_criteria_and_the_clinics_mdc(clinic_world, c
     # MDC95 = 1.96 x sqrt(2) x sqrt(150) = 33.9 N.
     assert "34 N (3 legs)" in page
     assert "beyond MDC" in page  # week 2's +150 N is beyond 34 N
+
+
+def test_the_patient_page_says_which_trend_cannot_be_read_yet(clinic_world, history) -> None:
+    # The history's repetitions (10, 12, 12 of 12) over three weeks have an interval on one degree of
+    # freedom that spans zero; its peak forces (950, 1000, 1050 N) lie on a line, so their interval
+    # is the increase itself and the trend can be read.
+    browser = Client()
+    browser.force_login(clinic_world["owner"])
+    page = browser.get(f"/patients/{history.pk}/").content.decode()
+    sentence = page.split("No change can be read yet from these weeks in ")[1].split("</p>")[0]
+    assert sentence.startswith("repetitions (+16.7 pp (95 % CI ")
+    assert "peak force" not in sentence
