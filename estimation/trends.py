@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -110,9 +110,5 @@ def trend_document(records: list[tuple[str, int, float]]) -> dict[str, object] |
     weeks, means = weekly_means(normalise_by_patient_max(records))
     trend = linear_trend(np.array(weeks), np.array(means))
     document: dict[str, object] = {"weeks": weeks, "mean": means}
-    document.update(
-        trend.to_dict()
-        if trend
-        else {"slope_per_week": None, "intercept": None, "r2": None, "increase_pct": None, "increase_ci_pct": None}
-    )
+    document.update(trend.to_dict() if trend else dict.fromkeys((f.name for f in fields(Trend)), None))
     return document
