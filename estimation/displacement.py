@@ -172,6 +172,7 @@ def rail_displacement(
     *,
     iterations: int = 6,
     min_scale_px: float = 0.5,
+    extends_from: np.ndarray | None = None,
 ) -> RailFit:
     """Fit the rail line and each frame's position on it from raw observations.
 
@@ -188,6 +189,11 @@ def rail_displacement(
     min_scale_px : float
         Floor of the robust residual scale, so that near-perfect data does not reject
         good observations.
+    extends_from : ndarray, shape (3,), optional
+        A world point that the joint moves away from as the legs extend: the working foot on its
+        plate (:func:`still_point`). The line then points away from it (positions rise as the legs
+        extend: the contract's sign). Without it the positions are taken to rise from the
+        recording's start.
 
     Returns
     -------
@@ -237,15 +243,54 @@ def rail_displacement(
             weights = conf * tukey_weights(np.nan_to_num(residual, nan=np.inf) / scale)
     inliers = weights > 0
     position[information <= 0] = np.nan
-    # The trial starts at rest at the bottom, so positions rise from the start. The start is
-    # the median of the first five usable frames: one noisy first frame flipped a hip's sign.
-    first = np.flatnonzero(np.isfinite(position))[:5]
-    if first.size and np.nanmedian(position - np.median(position[first])) < 0:
+    if _points_back(position, np.median(world[stereo], axis=0), direction, extends_from, world_to_first):
         direction, position = -direction, -position
     rotation, translation = world_to_first
     origin, direction = rotation.T @ (origin - translation), rotation.T @ direction
     points = (world - translation) @ rotation
     return RailFit(position, information, origin, direction, inliers, residual, points)
+
+
+def _points_back(
+    position: np.ndarray,
+    middle: np.ndarray,
+    direction: np.ndarray,
+    extends_from: np.ndarray | None,
+    world_to_first: tuple[np.ndarray, np.ndarray],
+) -> bool:
+    """Whether the line (in the first camera's frame) points the way the legs bend, not extend.
+
+    With the working foot, the line should point away from it: the sled carries the hips away
+    from the plate as the legs extend, whenever the recording started. ``middle`` is the joint's
+    median triangulated point (the line's origin may lie anywhere along it: a few frames
+    triangulated metres deep move the flattened points' mean along the line). Without it, the trial
+    starts at rest at the bottom, so positions rise from the start: the start is the median of the
+    first five usable frames (one noisy first frame flipped a hip's sign), which a recording whose
+    first second of frames was dropped places mid-push.
+    """
+    if extends_from is not None:
+        rotation, translation = world_to_first
+        return float(direction @ (middle - (rotation @ extends_from + translation))) < 0.0
+    first = np.flatnonzero(np.isfinite(position))[:5]
+    return bool(first.size and np.nanmedian(position - np.median(position[first])) < 0)
+
+
+def still_point(cameras: list[Camera], normalised: np.ndarray, confidence: np.ndarray) -> np.ndarray | None:
+    """The median weighted-DLT triangulation of a joint that stays still (world frame), ``None`` if unseen.
+
+    Parameters
+    ----------
+    cameras, normalised, confidence
+        As :func:`rail_displacement` takes them.
+
+    Returns
+    -------
+    ndarray, shape (3,), or None
+        ``None`` where fewer than 3 frames are seen by two views.
+    """
+    world = _stereo_points(cameras, normalised, confidence)
+    stereo = np.all(np.isfinite(world), axis=1)
+    return np.median(world[stereo], axis=0) if stereo.sum() >= 3 else None
 
 
 def _in_frame(camera: Camera, rotation: np.ndarray, translation: np.ndarray) -> Camera:

@@ -162,8 +162,8 @@ def spline_track(
     adaptive_rounds : int
         Rounds of the locally adaptive penalty (0: the uniform penalty only).
     zero_at : float, optional
-        Start of the recording: the mean smoothed position over the half second from it
-        becomes displacement 0.
+        Start of the recording: the mean smoothed position at the frames of the half second from
+        it (at the first usable frame if there are none) becomes displacement 0.
 
     Returns
     -------
@@ -184,8 +184,13 @@ def spline_track(
     fit = gcv_fit(basis, y, w, penalty)
     grid = uniform_grid(window[0], window[1], step_s)
     # The protocol starts at rest: the first half second's mean is steadier than the
-    # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort).
-    zero_times = np.linspace(zero_at, zero_at + 0.5, 11) if zero_at is not None else None
+    # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort). It is
+    # read at that half second's frames: where the frames resume only after a gap, the spline
+    # between them is unsupported (a held-out trial that lost 1.5 s of frames read 0.35 m at rest).
+    zero_times = None
+    if zero_at is not None:
+        starting = t[(t >= zero_at) & (t <= zero_at + 0.5)]
+        zero_times = starting if starting.size else t[:1]
     curvature = _curvature_design(knots, grid)
     uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size, curvature)
     if not adaptive_rounds:

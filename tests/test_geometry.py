@@ -243,3 +243,27 @@ def test_the_rail_fit_rejects_observations_six_sigmas_off() -> None:
     clean = np.setdiff1d(np.arange(n), off)
     # Gaussian residuals pass Tukey's 4.685 sigma cut with probability 1 - exp(-4.685^2 / 2) > 0.9999.
     assert fit.inliers[:, clean].mean() > 0.99
+
+
+def test_the_rail_points_away_from_the_working_foot_when_the_start_is_mid_push() -> None:
+    # Regression: a recording that kept one frame at rest and resumed near the top of a push put the
+    # first five usable frames high, and the rule of the start read the hips backwards (204 %
+    # displacement error on a held-out trial).
+    rng = np.random.default_rng(21)
+    cams = make_rig()
+    d = np.array([-0.96, -0.26, 0.0])
+    times = np.concatenate([[0.1], np.arange(2.2, 35.0, 0.125)])
+    s = np.where(times < 1.25, 0.0, 0.15 * (1 - np.cos(2 * np.pi * (times - 1.25) / 2.5)))
+    start = np.array([-0.3, 0.3, 4.0])
+    world = start + np.outer(s, d)
+    pix = [project_points(c, world) + rng.normal(0, 1.0, (times.size, 2)) for c in cams]
+    obs = np.stack([undistort_points(c, p) for c, p in zip(cams, pix, strict=True)])
+    conf = np.full((2, times.size), 0.9)
+    foot = start - 0.7 * d + np.array([0.0, 0.1, 0.0])  # the plate 0.7 m back along the rail, a little below
+    by_start = rail_displacement(cams, obs, conf)
+    by_foot = rail_displacement(cams, obs, conf, extends_from=foot)
+    # The start's rule fails here (the case this pins); the foot's gets the sign whatever the start.
+    assert np.corrcoef(by_start.position, s)[0, 1] < -0.99
+    assert np.corrcoef(by_foot.position, s)[0, 1] > 0.99
+    # The line is taken square to the mean viewing ray (rail_displacement), some 8 degrees off this rail.
+    assert by_foot.direction @ d > 0.98

@@ -155,3 +155,19 @@ def test_a_correction_moves_the_uniform_twin_alike() -> None:
     moved = track.corrected(lag_s=0.03, lead_s=0.05, gain=1.1)
     assert_allclose(moved.uniform.velocity_mps, track.uniform.corrected(lag_s=0.03, lead_s=0.05, gain=1.1).velocity_mps)
     assert not np.allclose(moved.uniform.velocity_mps, track.uniform.velocity_mps)
+
+
+def test_a_recording_whose_first_second_was_dropped_is_zeroed_where_its_frames_are() -> None:
+    # Regression: a held-out trial kept one frame at rest, lost the next 1.5 s of frames and
+    # resumed mid-push. The zero was the spline's mean over the first half second, inside the gap,
+    # where the third-order penalty lets the spline run on from the push: it read 0.35 m at rest.
+    rng = np.random.default_rng(12)
+    omega = 2 * np.pi / 2.5
+    times = np.concatenate([[0.1], np.arange(1.58, 35.0, 0.125) + rng.uniform(-0.01, 0.01, 268)])
+    truth = np.where(times < 1.25, 0.0, 0.15 * (1 - np.cos(omega * (times - 1.25))))
+    position = 0.7 + truth + rng.normal(0, 0.004, times.size)  # the line's origin is arbitrary
+    track = spline_track(times, position, np.ones_like(times), window=(0.0, 35.0), zero_at=0.1)
+    at_rest = np.interp(1.25 + 2.5 * np.arange(1, 13), track.time_s, track.displacement_m)
+    # The zero is the spline at the one frame of the first half second, 4 mm of noise on it and the
+    # end's freedom: within 15 mm of the truth's rest, against 350 mm before.
+    assert_allclose(at_rest, 0.0, atol=0.015)

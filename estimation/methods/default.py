@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..calibrate import PEAK_EDGE_S
-from ..displacement import RailFit, merge_rail_fits, rail_displacement
+from ..displacement import RailFit, merge_rail_fits, rail_displacement, still_point
 from ..followers import follower_on_track, residual_scale_px
 from ..force import machine_force
 from ..geometry import undistort_points
@@ -73,9 +73,10 @@ class DefaultMethod(Method):
         fitted = [joint for joint in joints if frames[joint] >= MIN_FRAMES]
         if not fitted:
             raise too_few_frames(data, max(frames[joint] for joint in joints))
-        fits, correction = self._steady_fits(data, {joint: observed[joint] for joint in fitted})
+        foot = self._working_foot(data)
+        fits, correction = self._steady_fits(data, {joint: observed[joint] for joint in fitted}, foot)
         candidates = {j: observed[j] for j in riders if frames[j] >= MIN_FRAMES}
-        position, information = self._merged(data, fits, candidates, correction)
+        position, information = self._merged(data, fits, candidates, correction, foot)
         removed = None if correction is None else round(float(np.sqrt(np.mean(np.sum(correction**2, axis=2)))), 2)
         times = data.keypoints.times
         track = spline_track(times, position, information, window=window, zero_at=float(times[0]))
@@ -89,16 +90,33 @@ class DefaultMethod(Method):
         return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry, removed)
 
     @staticmethod
-    def _rail_fits(cameras: list, observed: dict[str, tuple[np.ndarray, np.ndarray]]) -> list[RailFit]:
+    def _working_foot(data: TrialData) -> np.ndarray | None:
+        """The working foot's place on its plate (world frame), unless it is the tracked joint or unseen.
+
+        The rail fits point away from it (:func:`~estimation.displacement.rail_displacement`): on the
+        held-out family at 8 Hz one trial of 505 had its first 1.5 s of frames dropped, the rule of
+        the start read its hips backwards, and its displacement error was 204 %.
+        """
+        joint = f"ankle_{data.trial.leg}"
+        if data.trial.joint == joint:
+            return None
+        pixels, conf = joint_pixels(data, joint)
+        normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(data.cameras)])
+        return still_point(data.cameras, normalised, conf)
+
+    @staticmethod
+    def _rail_fits(
+        cameras: list, observed: dict[str, tuple[np.ndarray, np.ndarray]], foot: np.ndarray | None
+    ) -> list[RailFit]:
         fits = []
         for pixels, conf in observed.values():
             normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
-            fits.append(rail_displacement(cameras, normalised, conf))
+            fits.append(rail_displacement(cameras, normalised, conf, extends_from=foot))
         return fits
 
     @classmethod
     def _steady_fits(
-        cls, data: TrialData, observed: dict[str, tuple[np.ndarray, np.ndarray]]
+        cls, data: TrialData, observed: dict[str, tuple[np.ndarray, np.ndarray]], foot: np.ndarray | None
     ) -> tuple[list[RailFit], np.ndarray | None]:
         """The rail fits, with the views' shared image motion taken out where the views then agree better.
 
@@ -108,15 +126,15 @@ class DefaultMethod(Method):
         plain fits and the two corrections, the one with the lowest median reprojection residual is
         kept. Returns the fits and the motion taken out (``None`` where none was).
         """
-        fits = cls._rail_fits(data.cameras, observed)
+        fits = cls._rail_fits(data.cameras, observed, foot)
         still = joint_pixels(data, f"ankle_{data.trial.leg}")[0]
         slow = cls._shared_motion(data, still, next(iter(observed.values()))[0])
         if slow is None:
             return fits, None
         steady = cls._shared_part(data, observed, fits, slow, 0.0)
-        corrected = cls._corrected_fits(data, observed, steady)
+        corrected = cls._corrected_fits(data, observed, steady, foot)
         both = steady + cls._shared_part(data, observed, corrected, fast_motion(still, slow), steady)
-        candidates = [(fits, None), (corrected, steady), (cls._corrected_fits(data, observed, both), both)]
+        candidates = [(fits, None), (corrected, steady), (cls._corrected_fits(data, observed, both, foot), both)]
         return min(candidates, key=lambda candidate: _median_residual(candidate[0]))
 
     @staticmethod
@@ -136,10 +154,14 @@ class DefaultMethod(Method):
 
     @classmethod
     def _corrected_fits(
-        cls, data: TrialData, observed: dict[str, tuple[np.ndarray, np.ndarray]], motion: np.ndarray
+        cls,
+        data: TrialData,
+        observed: dict[str, tuple[np.ndarray, np.ndarray]],
+        motion: np.ndarray,
+        foot: np.ndarray | None,
     ) -> list[RailFit]:
         return cls._rail_fits(
-            data.cameras, {joint: (pixels - motion, conf) for joint, (pixels, conf) in observed.items()}
+            data.cameras, {joint: (pixels - motion, conf) for joint, (pixels, conf) in observed.items()}, foot
         )
 
     @classmethod
@@ -149,6 +171,7 @@ class DefaultMethod(Method):
         fits: list[RailFit],
         riders: dict[str, tuple[np.ndarray, np.ndarray]],
         correction: np.ndarray | None,
+        foot: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The hips' fits merged, then again with the riders that follow them (corrected as the hips were)."""
         position, information = merge_rail_fits(fits)
@@ -157,7 +180,7 @@ class DefaultMethod(Method):
         scale = float(np.median([residual_scale_px(fit) for fit in fits]))
         found = (
             follower_on_track(fit, position, fits[0].direction, data.keypoints.times, track_scale_px=scale)
-            for fit in cls._rail_fits(data.cameras, steadied)
+            for fit in cls._rail_fits(data.cameras, steadied, foot)
         )
         followers = [follower for follower in found if follower is not None]
         return merge_rail_fits([*fits, *followers]) if followers else (position, information)
