@@ -21,8 +21,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.stats import rayleigh
 
-from .geometry import project_points, triangulate_dlt
+from .geometry import project_points
 from .io.calibration import Camera
+from .rail_orientation import points_backwards, stereo_points
 from .robust import tukey_weights
 
 #: Median of a 2-D residual's length in units of its per-axis sigma (a Rayleigh distribution's
@@ -141,12 +142,6 @@ def _robust_line(whitened: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return centre, axis
 
 
-def _stereo_points(cameras: list[Camera], normalised: np.ndarray, confidence: np.ndarray) -> np.ndarray:
-    """Weighted DLT of every frame seen by two views (``nan`` rows elsewhere)."""
-    valid = np.all(np.isfinite(normalised), axis=2) & (confidence > 0)
-    return triangulate_dlt(np.stack([c.extrinsic for c in cameras]), normalised, np.where(valid, confidence, 0.0))
-
-
 def _line_through(cameras: list[Camera], world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Origin and direction of the trial's rail line, square to the mean viewing ray.
 
@@ -191,9 +186,9 @@ def rail_displacement(
         good observations.
     extends_from : ndarray, shape (3,), optional
         A world point that the joint moves away from as the legs extend: the working foot on its
-        plate (:func:`still_point`). The line then points away from it (positions rise as the legs
-        extend: the contract's sign). Without it the positions are taken to rise from the
-        recording's start.
+        plate (:func:`~estimation.rail_orientation.still_point`). The line then points away from
+        it (positions rise as the legs extend: the contract's sign). Without it the positions are
+        taken to rise from the recording's start (:mod:`estimation.rail_orientation`).
 
     Returns
     -------
@@ -211,7 +206,7 @@ def rail_displacement(
     # calibration's choice of world frame, the first camera is part of the rig.
     world_to_first = (cameras[0].rotation, cameras[0].translation)
     cameras = [_in_frame(c, *world_to_first) for c in cameras]
-    world = _stereo_points(cameras, normalised, confidence)
+    world = stereo_points(cameras, normalised, confidence)
     stereo = np.all(np.isfinite(world), axis=1)
     if stereo.sum() < 3:
         raise ValueError("fewer than 3 frames are seen by two views")
@@ -243,54 +238,12 @@ def rail_displacement(
             weights = conf * tukey_weights(np.nan_to_num(residual, nan=np.inf) / scale)
     inliers = weights > 0
     position[information <= 0] = np.nan
-    if _points_back(position, np.median(world[stereo], axis=0), direction, extends_from, world_to_first):
+    if points_backwards(position, np.median(world[stereo], axis=0), direction, extends_from, world_to_first):
         direction, position = -direction, -position
     rotation, translation = world_to_first
     origin, direction = rotation.T @ (origin - translation), rotation.T @ direction
     points = (world - translation) @ rotation
     return RailFit(position, information, origin, direction, inliers, residual, points)
-
-
-def _points_back(
-    position: np.ndarray,
-    middle: np.ndarray,
-    direction: np.ndarray,
-    extends_from: np.ndarray | None,
-    world_to_first: tuple[np.ndarray, np.ndarray],
-) -> bool:
-    """Whether the line (in the first camera's frame) points the way the legs bend, not extend.
-
-    With the working foot, the line should point away from it: the sled carries the hips away
-    from the plate as the legs extend, whenever the recording started. ``middle`` is the joint's
-    median triangulated point (the line's origin may lie anywhere along it: a few frames
-    triangulated metres deep move the flattened points' mean along the line). Without it, the trial
-    starts at rest at the bottom, so positions rise from the start: the start is the median of the
-    first five usable frames (one noisy first frame flipped a hip's sign), which a recording whose
-    first second of frames was dropped places mid-push.
-    """
-    if extends_from is not None:
-        rotation, translation = world_to_first
-        return float(direction @ (middle - (rotation @ extends_from + translation))) < 0.0
-    first = np.flatnonzero(np.isfinite(position))[:5]
-    return bool(first.size and np.nanmedian(position - np.median(position[first])) < 0)
-
-
-def still_point(cameras: list[Camera], normalised: np.ndarray, confidence: np.ndarray) -> np.ndarray | None:
-    """The median weighted-DLT triangulation of a joint that stays still (world frame), ``None`` if unseen.
-
-    Parameters
-    ----------
-    cameras, normalised, confidence
-        As :func:`rail_displacement` takes them.
-
-    Returns
-    -------
-    ndarray, shape (3,), or None
-        ``None`` where fewer than 3 frames are seen by two views.
-    """
-    world = _stereo_points(cameras, normalised, confidence)
-    stereo = np.all(np.isfinite(world), axis=1)
-    return np.median(world[stereo], axis=0) if stereo.sum() >= 3 else None
 
 
 def _in_frame(camera: Camera, rotation: np.ndarray, translation: np.ndarray) -> Camera:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..calibrate import PEAK_EDGE_S
-from ..displacement import RailFit, merge_rail_fits, rail_displacement, still_point
+from ..displacement import RailFit, merge_rail_fits, rail_displacement
 from ..followers import follower_on_track, residual_scale_px
 from ..force import machine_force
 from ..geometry import undistort_points
@@ -27,6 +27,7 @@ from ..kinematics import (
     trajectories,
 )
 from ..machine import Machine
+from ..rail_orientation import still_point
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
 from ..still_reference import fast_motion, shared_part, still_joint_motion
