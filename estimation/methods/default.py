@@ -74,8 +74,9 @@ class DefaultMethod(Method):
         fitted = [joint for joint in joints if frames[joint] >= MIN_FRAMES]
         if not fitted:
             raise too_few_frames(data, max(frames[joint] for joint in joints))
-        foot = self._working_foot(data)
-        fits, correction = self._steady_fits(data, {joint: observed[joint] for joint in fitted}, foot)
+        still = self._working_foot(data)
+        foot = _foot_place(data.cameras, still)
+        fits, correction = self._steady_fits(data, {joint: observed[joint] for joint in fitted}, still, foot)
         candidates = {j: observed[j] for j in riders if frames[j] >= MIN_FRAMES}
         position, information = self._merged(data, fits, candidates, correction, foot)
         removed = None if correction is None else round(float(np.sqrt(np.mean(np.sum(correction**2, axis=2)))), 2)
@@ -91,19 +92,10 @@ class DefaultMethod(Method):
         return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry, removed)
 
     @staticmethod
-    def _working_foot(data: TrialData) -> np.ndarray | None:
-        """The working foot's place on its plate (world frame), unless it is the tracked joint or unseen.
-
-        The rail fits point away from it (:func:`~estimation.displacement.rail_displacement`): on the
-        held-out family at 8 Hz one trial of 505 had its first 1.5 s of frames dropped, the rule of
-        the start read its hips backwards, and its displacement error was 204 %.
-        """
+    def _working_foot(data: TrialData) -> tuple[np.ndarray, np.ndarray] | None:
+        """The working foot's pixels and confidence (it stands still on its plate), unless it is the tracked joint."""
         joint = f"ankle_{data.trial.leg}"
-        if data.trial.joint == joint:
-            return None
-        pixels, conf = joint_pixels(data, joint)
-        normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(data.cameras)])
-        return still_point(data.cameras, normalised, conf)
+        return None if data.trial.joint == joint else joint_pixels(data, joint)
 
     @staticmethod
     def _rail_fits(
@@ -111,13 +103,16 @@ class DefaultMethod(Method):
     ) -> list[RailFit]:
         fits = []
         for pixels, conf in observed.values():
-            normalised = np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
-            fits.append(rail_displacement(cameras, normalised, conf, extends_from=foot))
+            fits.append(rail_displacement(cameras, _normalised(cameras, pixels), conf, extends_from=foot))
         return fits
 
     @classmethod
     def _steady_fits(
-        cls, data: TrialData, observed: dict[str, tuple[np.ndarray, np.ndarray]], foot: np.ndarray | None
+        cls,
+        data: TrialData,
+        observed: dict[str, tuple[np.ndarray, np.ndarray]],
+        still: tuple[np.ndarray, np.ndarray] | None,
+        foot: np.ndarray | None,
     ) -> tuple[list[RailFit], np.ndarray | None]:
         """The rail fits, with the views' shared image motion taken out where the views then agree better.
 
@@ -125,16 +120,18 @@ class DefaultMethod(Method):
         it (:func:`~estimation.still_reference.shared_part`), is one correction; that plus the foot's
         fast motion scaled the same way, measured on the slowly corrected fits, is the other. Of the
         plain fits and the two corrections, the one with the lowest median reprojection residual is
-        kept. Returns the fits and the motion taken out (``None`` where none was).
+        kept; none where the foot is the tracked joint (``still`` is ``None``). Returns the fits and
+        the motion taken out (``None`` where none was).
         """
         fits = cls._rail_fits(data.cameras, observed, foot)
-        still = joint_pixels(data, f"ankle_{data.trial.leg}")[0]
-        slow = cls._shared_motion(data, still, next(iter(observed.values()))[0])
+        if still is None:
+            return fits, None
+        slow = still_joint_motion(data.keypoints.times, still[0], next(iter(observed.values()))[0])
         if slow is None:
             return fits, None
         steady = cls._shared_part(data, observed, fits, slow, 0.0)
         corrected = cls._corrected_fits(data, observed, steady, foot)
-        both = steady + cls._shared_part(data, observed, corrected, fast_motion(still, slow), steady)
+        both = steady + cls._shared_part(data, observed, corrected, fast_motion(still[0], slow), steady)
         candidates = [(fits, None), (corrected, steady), (cls._corrected_fits(data, observed, both, foot), both)]
         return min(candidates, key=lambda candidate: _median_residual(candidate[0]))
 
@@ -186,13 +183,6 @@ class DefaultMethod(Method):
         followers = [follower for follower in found if follower is not None]
         return merge_rail_fits([*fits, *followers]) if followers else (position, information)
 
-    @staticmethod
-    def _shared_motion(data: TrialData, still: np.ndarray, tracked: np.ndarray) -> np.ndarray | None:
-        """The views' shared slow image motion from the working foot, unless the foot is the tracked joint."""
-        if data.trial.joint == f"ankle_{data.trial.leg}":
-            return None
-        return still_joint_motion(data.keypoints.times, still, tracked)
-
     def force(self, track: Track, *, machine: Machine, patient_mass_kg: float, weight_mass_kg: float) -> np.ndarray:
         return machine_force(
             track.acceleration_mps2,
@@ -208,6 +198,21 @@ class DefaultMethod(Method):
             return 0
         band = max(COUNT_BAND_SE * track.standard_error_m, COUNT_BAND_MIN_M)
         return count_repetitions(track.smoothed_m, hysteresis_m=band)
+
+
+def _foot_place(cameras: list, still: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray | None:
+    """The working foot's place on its plate (world frame), ``None`` where it is not read or unseen.
+
+    The rail fits point away from it (:func:`~estimation.displacement.rail_displacement`): on the
+    held-out family at 8 Hz one trial of 505 had its first 1.5 s of frames dropped, the rule of the
+    start read its hips backwards, and its displacement error was 204 %.
+    """
+    return None if still is None else still_point(cameras, _normalised(cameras, still[0]), still[1])
+
+
+def _normalised(cameras: list, pixels: np.ndarray) -> np.ndarray:
+    """Each view's pixels ``(n_views, n, 2)`` undistorted to normalised image coordinates."""
+    return np.stack([undistort_points(c, pixels[v]) for v, c in enumerate(cameras)])
 
 
 def _median_residual(fits: list[RailFit]) -> float:
