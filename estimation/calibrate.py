@@ -11,7 +11,8 @@ From the trials that carry an encoder and a force plate, for each patient, using
    track's position and velocity, pooled over the trials whose clocks are shared (no
    ``align_clocks``), and the delay with the least residual wins. ``track_gain`` is then the
    least-squares scale from the corrected track to the encoder's travel (mean-removed),
-   ``sum cov / sum var`` over trials; a lens or calibration error scales the same way.
+   ``sum cov / sum var`` over trials, each track first scaled to its posterior rail depth under the
+   others' camera readings (``rail_depth_m``, ``rail_depth_spread_m``: :mod:`estimation.rail_depth`).
 2. friction and the moving mass fraction: :func:`estimation.force.solve_machine` on the tracks
    corrected by that lag and gain, each trial screened (once, on its own data) by its force NRMSE
    under the stored machine.
@@ -42,6 +43,7 @@ import numpy as np
 from .force import FitSample, NormalEquations, machine_force, normal_equations, solve_machine
 from .machine import Machine
 from .predictive import leave_one_group_out, prediction_interval, weighted_lstsq
+from .rail_depth import RailDepth, depth_gain, depth_prior
 from .scoring import nrmse
 from .smoothing import Track
 
@@ -73,6 +75,8 @@ class Instrumented:
     weight_mass_kg: float
     #: Whether the sensors' clock differs from the camera's (then the lag cannot be seen).
     align_clocks: bool = False
+    #: The camera's reading of the hips' rail depth (:mod:`estimation.rail_depth`), where it has one.
+    rail_depth: RailDepth | None = None
 
     def corrected(self, *, lag_s: float = 0.0, lead_s: float = 0.0, gain: float = 1.0) -> Instrumented:
         """The same trial with its camera track advanced, led and scaled (:meth:`Track.corrected`)."""
@@ -276,12 +280,16 @@ def _fit_others(others: list[Instrumented], lag: float, lead: float) -> Machine 
     """The calibration from ``others`` (tracks already advanced by ``lag`` and led by ``lead``)."""
     if not others:
         return None
+    prior = depth_prior([s.rail_depth for s in others if s.rail_depth is not None])
+    mean, spread = prior if prior is not None else (None, None)
+    others = [s.corrected(gain=depth_gain(s.rail_depth, mean_m=mean, spread_m=spread)) for s in others]
     cov, var = np.sum([_gain_terms(s) for s in others], axis=0)
     if var <= 0:
         return None
     gain = float(np.clip(cov / var, 0.5, 1.5))
     others = [s.corrected(gain=gain) for s in others]
-    machine = _machine_for(others, replace(others[0].machine, track_lag_s=lag, track_lead_s=lead, track_gain=gain))
+    camera = {"track_lag_s": lag, "track_lead_s": lead, "track_gain": gain, "rail_depth_m": mean}
+    machine = _machine_for(others, replace(others[0].machine, **camera, rail_depth_spread_m=spread))
     if machine is None:
         return None
     peak = _peak_terms(others, machine)

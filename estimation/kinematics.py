@@ -10,6 +10,7 @@ import numpy as np
 from .errors import InputError
 from .geometry import project_points, undistort_points
 from .io import JOINT_INDEX, Camera, TrialData
+from .rail_depth import RailDepth
 from .smoothing import Track
 
 MIN_FRAMES = 8
@@ -27,6 +28,8 @@ class TrackEstimate:
     geometry: dict[str, Any] | None
     #: RMS (px) of the image motion the views shared, where it was taken out of the keypoints.
     shared_motion_px: float | None = None
+    #: The hips' rail depth and its standard error (:mod:`estimation.rail_depth`), where it was read.
+    rail_depth: RailDepth | None = None
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class Kinematics:
     frame_times: np.ndarray
     geometry: dict[str, Any] | None = None
     shared_motion_px: float | None = None
+    rail_depth: RailDepth | None = None
 
 
 def trial_window(data: TrialData) -> tuple[float, float]:

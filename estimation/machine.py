@@ -39,6 +39,11 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     peak)``, a prediction interval of that log ratio over the calibration's trials, each modelled
     without its own patient (``estimation.calibrate``). A fit stored before 2026-12-18 holds the
     2.5 and 97.5 % quantiles of the fit's own log ratios, which are narrower.
+``rail_depth_m``, ``rail_depth_spread_m``
+    The hips' rail depth from the camera over the calibration's trials (their median) and the
+    spread of the trials' true depths beyond their own errors (:func:`estimation.rail_depth.depth_prior`):
+    each trial's track is scaled towards its empirical-Bayes posterior depth. Camera-only
+    readings; a fit stored before 2026-12-21 has neither, and its trials keep their own depth.
 """
 
 from __future__ import annotations
@@ -68,6 +73,8 @@ class Machine:
     track_gain: float = 1.0
     peak_model: tuple[float, ...] | None = None
     peak_interval_log: tuple[float, float] | None = None
+    rail_depth_m: float | None = None
+    rail_depth_spread_m: float | None = None
 
     @property
     def alpha(self) -> float:

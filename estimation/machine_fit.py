@@ -37,6 +37,8 @@ FITTED_FIELDS = (
     "track_gain",
     "peak_model",
     "peak_interval_log",
+    "rail_depth_m",
+    "rail_depth_spread_m",
 )
 #: The scalar fitted fields, whose spread over the leave-one-out fits is their uncertainty.
 SCALAR_FIELDS = FITTED_FIELDS[:6]
@@ -80,6 +82,7 @@ def instrumented(
         trial.patient_mass_kg,
         trial.weight_mass_kg,
         trial.align_clocks,
+        kinematics.rail_depth,
     )
 
 

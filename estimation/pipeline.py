@@ -48,6 +48,7 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
         frame_times=times,
         geometry=estimate.geometry,
         shared_motion_px=estimate.shared_motion_px,
+        rail_depth=estimate.rail_depth,
     )
 
 

@@ -18,6 +18,7 @@ from .io import TrialData
 from .kinematics import Kinematics
 from .machine import Machine
 from .methods import get_method
+from .rail_depth import depth_gain
 from .repetitions import count_repetitions, repetition_table
 from .scoring import count_error, encoder_displacement, estimate_clock_offset, nrmse, rmse, sample_at
 from .smoothing import Track
@@ -74,6 +75,16 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
         inside = (fp_t >= grid[0] + offset) & (fp_t <= grid[-1] + offset)
         peak = float(np.max(fp_f[inside])) if inside.any() else None
     return Measured(offset, displacement, force, peak, reps)
+
+
+def _depth_quality(kin: Kinematics, machine: Machine) -> dict[str, float]:
+    """The hips' rail depth as read, its standard error, and the scale that took the track to the machine's."""
+    scale = depth_gain(kin.rail_depth, mean_m=machine.rail_depth_m, spread_m=machine.rail_depth_spread_m)
+    return {
+        "rail_depth_m": round(kin.rail_depth.depth_m, 3),
+        "rail_depth_se_m": round(kin.rail_depth.standard_error_m, 3),
+        "depth_scale": round(scale, 4),
+    }
 
 
 def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
@@ -184,9 +195,14 @@ def build_result(
     """
     machine = machine or data.trial.machine
     method = get_method(kin.method)
-    # The camera track as the sled's: advanced, led and scaled by the machine's calibration (if any).
+    # The camera track as the sled's: advanced, led and scaled by the machine's calibration (if any),
+    # its scale first taken to the rail depth the machine's trials hold.
+    depth = depth_gain(kin.rail_depth, mean_m=machine.rail_depth_m, spread_m=machine.rail_depth_spread_m)
     kin = replace(
-        kin, track=kin.track.corrected(lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain)
+        kin,
+        track=kin.track.corrected(
+            lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain * depth
+        ),
     )
     track = kin.track
     force = estimate_force(kin, data, machine=machine)
@@ -225,6 +241,7 @@ def build_result(
         }
         | ({"warnings": list(data.keypoints.notes)} if data.keypoints.notes else {})
         | ({"shared_image_motion_px": kin.shared_motion_px} if kin.shared_motion_px is not None else {})
+        | (_depth_quality(kin, machine) if kin.rail_depth is not None else {})
         | ({"view_lags_s": data.keypoints.view_lags_s} if data.keypoints.view_lags_s is not None else {}),
         "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),

@@ -91,6 +91,8 @@ MACHINE_SCHEMA: dict[str, Any] = {
             "maximum": 1.5,
             "x-message": {"type": _FINITE["x-message"], "*": "must be between 0 and 1.5, got {value}"},
         },
+        "rail_depth_m": _positive(100.0),
+        "rail_depth_spread_m": _bounded(0.0, 100.0, " m"),
     },
 }
 

@@ -27,6 +27,7 @@ from ..kinematics import (
     trajectories,
 )
 from ..machine import Machine
+from ..rail_depth import RailDepth, rail_depth
 from ..rail_orientation import still_point
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
@@ -89,7 +90,8 @@ class DefaultMethod(Method):
             "line": {"origin_m": fits[0].origin.round(4).tolist(), "direction": fits[0].direction.round(6).tolist()},
             "trajectories": trajectories(times, {j: f.points for j, f in zip(fitted, fits, strict=True)}),
         }
-        return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry, removed)
+        depth = _rail_depth(data, fits, still)
+        return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry, removed, depth)
 
     @staticmethod
     def _working_foot(data: TrialData) -> tuple[np.ndarray, np.ndarray] | None:
@@ -198,6 +200,17 @@ class DefaultMethod(Method):
             return 0
         band = max(COUNT_BAND_SE * track.standard_error_m, COUNT_BAND_MIN_M)
         return count_repetitions(track.smoothed_m, hysteresis_m=band)
+
+
+def _rail_depth(data: TrialData, fits: list[RailFit], still: tuple[np.ndarray, np.ndarray] | None) -> RailDepth | None:
+    """Both hips' rail depth and its standard error from the working foot's drift.
+
+    None without the foot or without both hips' fits: the trials of a machine compare like with like.
+    """
+    if still is None or len(fits) != 2:
+        return None
+    lines = [(fit.origin, fit.direction) for fit in fits]
+    return rail_depth(data.cameras, lines, data.keypoints.times, np.where(still[1][..., None] > 0, still[0], np.nan))
 
 
 def _foot_place(cameras: list, still: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray | None:
