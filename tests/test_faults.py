@@ -169,5 +169,10 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
             f"{twice} done twice; all done {recovered_s:.1f} s after the last fault; "
             f"{restarts} supervisor restarts of a worker that exited"
         )
+        # A flake seen once (2026-12-21: one trial lost after a supervisor restart) could not be
+        # read afterwards: the test database is gone. Each trial not done says how it ended.
+        for trial in Trial.objects.exclude(status=Trial.DONE):
+            runs = [(r.attempt, r.status, r.error[:200]) for r in trial.runs.order_by("pk")]
+            print(f"trial {trial.pk}: {trial.status}, attempts {trial.attempts}, {trial.error[:200]!r}, runs {runs}")
     assert (lost, stuck, twice) == (0, 0, 0)
     assert recovered_s < RECOVERY_S

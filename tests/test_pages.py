@@ -63,8 +63,10 @@ def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) 
     assert 'data-chart="chart-displacement"' in page and 'data-chart="chart-force"' in page
     assert 'data-chart="chart-geometry"' in page  # the hip cloud with the fitted rail line
     assert "Peak velocity m/s" in page and "Re-run the estimation" in page
-    shared = done_trial.current_run.document()["quality"].get("shared_image_motion_px")
-    assert ("Shared image motion taken out" in page) == (shared is not None)
+    quality = done_trial.current_run.document()["quality"]
+    assert ("Shared image motion taken out" in page) == (quality.get("shared_image_motion_px") is not None)
+    # The synthetic trial tracks both hips with its foot seen: its depth reading is shown.
+    assert quality["rail_depth_m"] > 0 and f"{quality['rail_depth_m']:.2f} m from the camera" in page
 
 
 def test_the_trial_page_says_when_the_peak_is_not_calibrated(clinic_world, done_trial) -> None:
