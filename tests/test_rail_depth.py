@@ -33,10 +33,10 @@ def test_it_reads_the_spread_of_a_drifts_mean_over_a_recording() -> None:
     series = [_drift(rng, times, sigma=2.5, tau=4.0, nugget=1.0) for _ in range(300)]
     means = np.array([s.mean() for s in series])
     estimates = np.array([drift_mean_error_px(times, s - np.median(s)) for s in series])
-    # The truth: the spread of 300 recordings' means, 2.5 sqrt(2 tau / T) ~ 1.2 px (its own sampling
-    # error ~4 %). One recording holds about nine time constants, so each estimate of the sill and tau
-    # is loose, but their median is within a fifth of the truth; read off the series' own spread
-    # (the drift's time constant ignored) it would be 0.16 px, an eighth.
+    # The truth: the spread of 300 recordings' means, 2.5 sqrt(2 tau / T) ~ 1.2 px (measured 1.17, its
+    # own sampling error ~4 %). One recording holds about nine time constants, so each estimate of the
+    # sill and tau is loose, but their median is within a fifth of the truth (measured 1.08 px); read
+    # off the series' own spread, the drift's time constant ignored, it would be 0.16 px.
     assert np.median(estimates) == pytest.approx(np.std(means), rel=0.2)
 
 
@@ -45,7 +45,7 @@ def test_a_still_foot_with_white_noise_only_gives_the_mean_of_white_noise() -> N
     times = np.arange(0.0, 35.0, 0.125)
     estimates = [drift_mean_error_px(times, rng.normal(0, 2.0, times.size)) for _ in range(100)]
     # White noise of 2 px over 280 frames: a mean within 2 / sqrt(280) = 0.12 px; the fit can take a
-    # little of the noise for a short drift, so the bound is loose upwards.
+    # little of the noise for a short drift, so the bound is loose upwards (measured 0.13 px).
     assert 0.9 * 2.0 / math.sqrt(times.size) < np.median(estimates) < 1.5 * 2.0 / math.sqrt(times.size)
 
 
