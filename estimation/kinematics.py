@@ -14,6 +14,9 @@ from .rail_depth import RailDepth
 from .smoothing import Track
 
 MIN_FRAMES = 8
+#: A stretch of the window this long (s) without a frame in the track is reported as a gap: a push
+#: rises in 0.5-1 s, so the smoother's curve across it is a guess, not a reading.
+MIN_GAP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,8 @@ class Kinematics:
     geometry: dict[str, Any] | None = None
     shared_motion_px: float | None = None
     rail_depth: RailDepth | None = None
+    #: Stretches of the window (s) longer than :data:`MIN_GAP_S` without a frame in the track.
+    frame_gaps_s: tuple[tuple[float, float], ...] = ()
 
 
 def trial_window(data: TrialData) -> tuple[float, float]:
@@ -60,6 +65,26 @@ def trial_window(data: TrialData) -> tuple[float, float]:
             f"holds {inside} camera frames; at least {MIN_FRAMES} are needed", file="trial.json", field="window_s"
         )
     return start, end
+
+
+def frame_gaps(
+    times: np.ndarray, used: np.ndarray, window: tuple[float, float], *, min_gap_s: float = MIN_GAP_S
+) -> tuple[tuple[float, float], ...]:
+    """Stretches of ``window`` longer than ``min_gap_s`` with no used frame, from the window's start to its end.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        Frame times (s), increasing.
+    used : ndarray of bool, shape (n,)
+        The frames whose position entered the track.
+    window : (start, end)
+        The window of interest.
+    """
+    inside = np.asarray(times)[np.asarray(used) & (times >= window[0]) & (times <= window[1])]
+    edges = np.concatenate([[window[0]], inside, [window[1]]])
+    long = np.flatnonzero(np.diff(edges) > min_gap_s)
+    return tuple((float(edges[k]), float(edges[k + 1])) for k in long)
 
 
 def joint_pixels(data: TrialData, joint: str) -> tuple[np.ndarray, np.ndarray]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from .io import TrialData, load_bundle
 from .io.trial_json import Region
-from .kinematics import Kinematics, knee_angles, trial_window
+from .kinematics import Kinematics, frame_gaps, knee_angles, trial_window
 from .machine import Machine
 from .machine_fit import with_fit
 from .methods import get_method
@@ -49,6 +49,7 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
         geometry=estimate.geometry,
         shared_motion_px=estimate.shared_motion_px,
         rail_depth=estimate.rail_depth,
+        frame_gaps_s=frame_gaps(times, estimate.used, window),
     )
 
 

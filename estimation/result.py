@@ -77,6 +77,26 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
     return Measured(offset, displacement, force, peak, reps)
 
 
+def _quality(kin: Kinematics, data: TrialData, machine: Machine) -> dict[str, Any]:
+    """How the track was read: frames, residuals and each optional note (``docs/formats.md``)."""
+    quality: dict[str, Any] = {
+        "frames": kin.frames,
+        "frames_used": kin.frames_used,
+        "reprojection_rmse_px": kin.reprojection_rmse_px,
+    }
+    if data.keypoints.notes:
+        quality["warnings"] = list(data.keypoints.notes)
+    if kin.shared_motion_px is not None:
+        quality["shared_image_motion_px"] = kin.shared_motion_px
+    if kin.rail_depth is not None:
+        quality |= _depth_quality(kin, machine)
+    if kin.frame_gaps_s:
+        quality["frame_gaps_s"] = [[round(start, 3), round(end, 3)] for start, end in kin.frame_gaps_s]
+    if data.keypoints.view_lags_s is not None:
+        quality["view_lags_s"] = data.keypoints.view_lags_s
+    return quality
+
+
 def _depth_quality(kin: Kinematics, machine: Machine) -> dict[str, float]:
     """The hips' rail depth as read, its standard error, and the scale that took the track to the machine's."""
     scale = depth_gain(kin.rail_depth, mean_m=machine.rail_depth_m, spread_m=machine.rail_depth_spread_m)
@@ -234,15 +254,7 @@ def build_result(
         "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
         "clock_offset_s": measured.clock_offset_s if measured else None,
         "accuracy": _accuracy(kin, force, meas_x, meas_f, reps_est, reps_meas),
-        "quality": {
-            "frames": kin.frames,
-            "frames_used": kin.frames_used,
-            "reprojection_rmse_px": kin.reprojection_rmse_px,
-        }
-        | ({"warnings": list(data.keypoints.notes)} if data.keypoints.notes else {})
-        | ({"shared_image_motion_px": kin.shared_motion_px} if kin.shared_motion_px is not None else {})
-        | (_depth_quality(kin, machine) if kin.rail_depth is not None else {})
-        | ({"view_lags_s": data.keypoints.view_lags_s} if data.keypoints.view_lags_s is not None else {}),
+        "quality": _quality(kin, data, machine),
         "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
         "geometry": kin.geometry,

@@ -219,3 +219,11 @@ def test_the_hip_cloud_is_framed_to_the_data_not_to_a_far_outlier() -> None:
         assert low <= cloud[:, column].min() and cloud[:, column].max() <= high  # the whole cloud is in frame
         assert high - low < 1.0  # and framed to it: the cloud spans 0.3 m at most
     assert "1 far outliers" in figure.layout.title.text
+
+
+def test_the_trial_page_says_where_the_track_has_no_frames(clinic_world, done_trial) -> None:
+    run = done_trial.current_run
+    run.result = {**run.result, "quality": {**run.result["quality"], "frame_gaps_s": [[10.0, 11.5]]}}
+    run.save(update_fields=["result"])
+    page = _client(clinic_world["owner"]).get(f"/trials/{done_trial.pk}/").content.decode()
+    assert "No usable frames from 10.0 to 11.5 s" in page

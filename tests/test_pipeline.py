@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 import subprocess
@@ -10,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from estimation import InputError, TrialData, TrialSpec, run_trial
 from estimation.geometry import project_points
 from estimation.io.tables import JOINT_INDEX, JOINTS, Keypoints
-from estimation.kinematics import knee_angles
+from estimation.kinematics import frame_gaps, knee_angles
 from tests.conftest import make_rig
 
 TRUTH_KEYS = ("displacement", "force", "reps", "peak_force_n", "clock_offset_s", "accuracy", "quality")
@@ -173,3 +175,34 @@ def test_a_still_sled_with_noisy_keypoints_counts_no_repetitions(
     for seed in range(4):
         bundle = _still_bundle(source, tmp_path / f"still_{seed}", jitter_px=jitter_px, seed=seed)
         assert run_trial(bundle)["reps"]["estimated"] == 0, f"seed {seed}"
+
+
+def test_it_reports_the_stretches_of_the_window_without_a_frame() -> None:
+    # The pattern of the held-out trial that lost 1.5 s of frames: one at 0.1 s, then from 1.58 s.
+    times = np.concatenate([[0.1], np.arange(1.58, 10.0, 0.125)])
+    used = np.ones(times.size, dtype=bool)
+    used[20:26] = False  # six frames the track did not use: 0.75 s between the used ones
+    gaps = frame_gaps(times, used, (0.0, 12.0))
+    # The window's start to the first frame is 0.1 s (no gap); the dropped 1.48 s, the unused 0.875 s
+    # (from the 20th frame's predecessor to the 26th), and the window's end after the last frame.
+    assert_allclose(gaps, [(0.1, 1.58), (times[19], times[26]), (times[-1], 12.0)])
+    assert frame_gaps(times, np.ones(times.size, dtype=bool), (1.58, 9.0)) == ()
+
+
+def test_a_trial_whose_frames_were_dropped_says_where(trial_bundle: Path, tmp_path: Path) -> None:
+    bundle = tmp_path / "dropped"
+    shutil.copytree(trial_bundle, bundle)
+    path = bundle / "keypoints.csv"
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    kept = [row for row in rows if not 10.0 <= float(row["time_s"]) <= 12.0]
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(kept)
+    result = run_trial(bundle)
+    (gap,) = result["quality"]["frame_gaps_s"]
+    # The last frame before 10 s and the first after 12 s: within one 8-Hz frame interval (and its
+    # jitter) of the 2 s that were cut.
+    assert 9.8 < gap[0] < 10.0 and 12.0 < gap[1] < 12.2
+    assert "frame_gaps_s" not in run_trial(trial_bundle)["quality"]
