@@ -181,11 +181,13 @@ def test_it_reports_the_stretches_of_the_window_without_a_frame() -> None:
     # The pattern of the held-out trial that lost 1.5 s of frames: one at 0.1 s, then from 1.58 s.
     times = np.concatenate([[0.1], np.arange(1.58, 10.0, 0.125)])
     used = np.ones(times.size, dtype=bool)
-    used[20:26] = False  # six frames the track did not use: 0.75 s between the used ones
+    used[20:29] = False  # nine frames the track did not use: 1.25 s between the used ones
     gaps = frame_gaps(times, used, (0.0, 12.0))
-    # The window's start to the first frame is 0.1 s (no gap); the dropped 1.48 s, the unused 0.875 s
-    # (from the 20th frame's predecessor to the 26th), and the window's end after the last frame.
-    assert_allclose(gaps, [(0.1, 1.58), (times[19], times[26]), (times[-1], 12.0)])
+    # The window's start to the first frame is 0.1 s (no gap); the dropped 1.48 s, the unused 1.25 s
+    # (from the last used frame before them to the first after), and the window's 2 s after the last
+    # frame; with a 1.3-s threshold the 1.25 s no longer counts, and frames every 0.125 s hold none.
+    assert_allclose(gaps, [(0.1, 1.58), (times[19], times[29]), (times[-1], 12.0)])
+    assert frame_gaps(times, used, (0.0, 12.0), min_gap_s=1.3) == ((0.1, 1.58), (times[-1], 12.0))
     assert frame_gaps(times, np.ones(times.size, dtype=bool), (1.58, 9.0)) == ()
 
 
