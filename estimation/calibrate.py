@@ -288,8 +288,9 @@ def _fit_others(others: list[Instrumented], lag: float, lead: float) -> Machine 
         return None
     gain = float(np.clip(cov / var, 0.5, 1.5))
     others = [s.corrected(gain=gain) for s in others]
-    camera = {"track_lag_s": lag, "track_lead_s": lead, "track_gain": gain, "rail_depth_m": mean}
-    machine = _machine_for(others, replace(others[0].machine, **camera, rail_depth_spread_m=spread))
+    camera = {"track_lag_s": lag, "track_lead_s": lead, "track_gain": gain}
+    depth = {"rail_depth_m": mean, "rail_depth_spread_m": spread}
+    machine = _machine_for(others, replace(others[0].machine, **camera, **depth))
     if machine is None:
         return None
     peak = _peak_terms(others, machine)

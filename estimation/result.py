@@ -77,8 +77,11 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
     return Measured(offset, displacement, force, peak, reps)
 
 
-def _quality(kin: Kinematics, data: TrialData, machine: Machine) -> dict[str, Any]:
-    """How the track was read: frames, residuals and each optional note (``docs/formats.md``)."""
+def _quality(kin: Kinematics, data: TrialData, depth_scale: float) -> dict[str, Any]:
+    """How the track was read: frames, residuals and each optional note (``docs/formats.md``).
+
+    ``depth_scale`` is the factor that took the track to the machine's rail depth (:func:`build_result`).
+    """
     quality: dict[str, Any] = {
         "frames": kin.frames,
         "frames_used": kin.frames_used,
@@ -89,22 +92,14 @@ def _quality(kin: Kinematics, data: TrialData, machine: Machine) -> dict[str, An
     if kin.shared_motion_px is not None:
         quality["shared_image_motion_px"] = kin.shared_motion_px
     if kin.rail_depth is not None:
-        quality |= _depth_quality(kin, machine)
+        quality["rail_depth_m"] = round(kin.rail_depth.depth_m, 3)
+        quality["rail_depth_se_m"] = round(kin.rail_depth.standard_error_m, 3)
+        quality["depth_scale"] = round(depth_scale, 4)
     if kin.frame_gaps_s:
         quality["frame_gaps_s"] = [[round(start, 3), round(end, 3)] for start, end in kin.frame_gaps_s]
     if data.keypoints.view_lags_s is not None:
         quality["view_lags_s"] = data.keypoints.view_lags_s
     return quality
-
-
-def _depth_quality(kin: Kinematics, machine: Machine) -> dict[str, float]:
-    """The hips' rail depth as read, its standard error, and the scale that took the track to the machine's."""
-    scale = depth_gain(kin.rail_depth, mean_m=machine.rail_depth_m, spread_m=machine.rail_depth_spread_m)
-    return {
-        "rail_depth_m": round(kin.rail_depth.depth_m, 3),
-        "rail_depth_se_m": round(kin.rail_depth.standard_error_m, 3),
-        "depth_scale": round(scale, 4),
-    }
 
 
 def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
@@ -254,7 +249,7 @@ def build_result(
         "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
         "clock_offset_s": measured.clock_offset_s if measured else None,
         "accuracy": _accuracy(kin, force, meas_x, meas_f, reps_est, reps_meas),
-        "quality": _quality(kin, data, machine),
+        "quality": _quality(kin, data, depth),
         "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
         "geometry": kin.geometry,

@@ -25,6 +25,7 @@ from ..kinematics import (
     stereo_frames,
     too_few_frames,
     trajectories,
+    usable_views,
 )
 from ..machine import Machine
 from ..rail_depth import RailDepth, rail_depth
@@ -210,7 +211,8 @@ def _rail_depth(data: TrialData, fits: list[RailFit], still: tuple[np.ndarray, n
     if still is None or len(fits) != 2:
         return None
     lines = [(fit.origin, fit.direction) for fit in fits]
-    return rail_depth(data.cameras, lines, data.keypoints.times, np.where(still[1][..., None] > 0, still[0], np.nan))
+    seen = np.where(usable_views(*still)[..., None], still[0], np.nan)
+    return rail_depth(data.cameras, lines, data.keypoints.times, seen)
 
 
 def _foot_place(cameras: list, still: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray | None:
