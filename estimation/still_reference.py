@@ -18,6 +18,11 @@ Some of the shared motion is fast: a top-down detector places every keypoint wit
 that itself jitters from frame to frame. The running median leaves that part in the foot's
 remainder (:func:`fast_motion`), mixed with the foot's own noise, and :func:`shared_part` scales
 it the same way, by what the trial itself shows.
+
+Where the resting foot stands still too (on the floor or the frame, not carried by the seat), it
+is a second reading of the same shared motion with its own noise: :func:`still_reference` averages
+the deviations of every candidate joint that passes the same checks, which halves the reference's
+own noise and so raises the share :func:`shared_part` can take out.
 """
 
 from __future__ import annotations
@@ -79,6 +84,41 @@ def still_joint_motion(
         if _moves_with(motion[view], joint):
             return None
     return motion
+
+
+def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np.ndarray) -> np.ndarray | None:
+    """One still reference, per view, from the candidate joints that stand still.
+
+    Each candidate is kept where :func:`still_joint_motion` reads a motion off it: seen in enough
+    frames by every view, and not moving with the tracked joint (a resting foot that the seat
+    carries moves with the hips, and is left out). Two or more kept candidates are averaged as
+    deviations from their own median position, frame by frame over those that saw it: each holds the
+    view's shared motion, and their own noise averages down.
+
+    Parameters
+    ----------
+    times : ndarray, shape (n,)
+        Frame times (s), increasing.
+    candidates : list of ndarray, shape (n_views, n, 2)
+        Pixels of the joints that may stand still, the most trusted first (the working foot);
+        ``nan`` where missed.
+    tracked : ndarray, shape (n_views, n, 2)
+        Pixels of the joint whose track is wanted.
+
+    Returns
+    -------
+    ndarray, shape (n_views, n, 2), or None
+        The one kept candidate's pixels as given, the kept candidates' mean deviation (``nan``
+        where none saw the frame), or ``None`` where none stands still.
+    """
+    kept = [joint for joint in candidates if still_joint_motion(times, joint, tracked) is not None]
+    if len(kept) <= 1:
+        return kept[0] if kept else None
+    deviations = np.stack([np.stack([_deviation(view)[0] for view in joint]) for joint in kept])
+    seen = np.isfinite(deviations)
+    count = seen.sum(axis=0)
+    total = np.where(seen, deviations, 0.0).sum(axis=0)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 def fast_motion(still: np.ndarray, motion: np.ndarray) -> np.ndarray:

@@ -134,6 +134,8 @@ class Pose:
     shank_m: float
     hip_gain: float
     pelvic_tilt_rad: float
+    #: The resting foot stands on the floor (still) instead of riding with the seat.
+    resting_foot_on_floor: bool = False
 
 
 def body(x_hip: np.ndarray, flexion: np.ndarray, pose: Pose, *, hyperextends: bool) -> tuple[dict, np.ndarray]:
@@ -162,7 +164,12 @@ def body(x_hip: np.ndarray, flexion: np.ndarray, pose: Pose, *, hyperextends: bo
         if side == pose.leg:
             ankle = np.broadcast_to(pose.hip_start + offset + rest * ankle_dir, hip.shape).copy()
         else:
-            ankle = hip + 0.55 * (thigh_m + shank_m) * (0.8 * towards_plate - 0.6 * up)
+            # Where the seat carries it at the start of the travel; on the floor it stays there.
+            tucked = 0.55 * (thigh_m + shank_m) * (0.8 * towards_plate - 0.6 * up)
+            if pose.resting_foot_on_floor:
+                ankle = np.broadcast_to(pose.hip_start + offset + tucked, hip.shape).copy()
+            else:
+                ankle = hip + tucked
         span = ankle - hip
         dist = np.linalg.norm(span, axis=1, keepdims=True)
         reach = np.clip(dist, 1e-6, thigh_m + shank_m - 1e-4)

@@ -142,6 +142,7 @@ def generate_trial(
         shank_m=shank,
         hip_gain=patient["hip_gain"],
         pelvic_tilt_rad=math.radians(patient["pelvic_tilt_deg"]),
+        resting_foot_on_floor=family.resting_foot_on_floor,
     )
     flexion = 1.0 - np.interp(capture, plan.time_s, plan.displacement_m) / travel
     joints, hyperextended = body(x_hip, flexion, pose, hyperextends=bool(rng.random() < 0.05))

@@ -46,6 +46,9 @@ class Family:
     rig_misalignment_rad: float
     periodic_frames: bool
     correlated_jitter: bool
+    #: Where the resting leg's foot is: carried with the seat (both families), or standing still on
+    #: the floor beside the machine (a robustness check: ``dataclasses.replace(family, ...)``).
+    resting_foot_on_floor: bool = False
 
 
 _MD122 = {

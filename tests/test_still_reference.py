@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +14,10 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from estimation import estimate_kinematics, load_bundle
 from estimation.methods import default
-from estimation.still_reference import fast_motion, shared_part, still_joint_motion
+from estimation.still_reference import fast_motion, shared_part, still_joint_motion, still_reference
 from estimation.tools.truth import Truth
 from synth import CohortSpec, generate_cohort
+from synth.families import HELD_OUT
 
 TIMES = np.arange(0.0, 35.0, 0.125)
 
@@ -128,6 +130,57 @@ def test_the_shared_part_refuses_arrays_of_other_shapes() -> None:
         shared_part(slow, [residual[:, :20]], [across])
 
 
+def _two_still_feet(rng: np.random.Generator, n: int, own_px: float) -> tuple[np.ndarray, ...]:
+    """Frame times, two still feet and a hip's residuals across its track sharing 1.5 px of per-frame jitter."""
+    times = 0.125 * np.arange(n)
+    shared = rng.normal(0, 1.5, (n, 2))
+    working = np.array([820.0, 610.0]) + shared + rng.normal(0, own_px, (n, 2))
+    resting = np.array([700.0, 650.0]) + shared + rng.normal(0, own_px, (n, 2))
+    residual = shared + rng.normal(0, own_px, (n, 2))
+    return times, working[None], resting[None], residual[None]
+
+
+def test_a_second_still_foot_raises_the_share_taken_out() -> None:
+    times, working, resting, residual = _two_still_feet(np.random.default_rng(11), 4000, 1.5)
+    hips = np.column_stack([600.0 + 36.0 * (1 - np.cos(2 * math.pi * times / 2.5)), np.full(times.size, 450.0)])
+    across = np.broadcast_to([0.0, 1.0], (1, times.size, 2))
+    gains = []
+    for candidates in ([working], [working, resting]):
+        reference = still_reference(times, candidates, hips[None])
+        fast = fast_motion(reference, np.zeros(reference.shape))
+        gains.append(float(np.median(shared_part(fast, [residual], [across])[0] / fast[0])))
+    # The Wiener gain of the shared part (1.5 px) given one foot with 1.5 px of its own noise is
+    # 1.5^2 / (1.5^2 + 1.5^2) = 0.5; given the mean of two, whose own noise averages to a variance
+    # of 1.5^2 / 2, it is 2/3. Each is read off 4000 frames with a standard error of about 0.013:
+    # 0.05 is nearly four of them.
+    assert_allclose(gains, [0.5, 2 / 3], atol=0.05)
+
+
+def test_the_second_foot_averages_in_where_it_was_seen() -> None:
+    times, working, resting, _ = _two_still_feet(np.random.default_rng(12), 200, 1.0)
+    hips = np.column_stack([600.0 + 36.0 * (1 - np.cos(2 * math.pi * times / 2.5)), np.full(times.size, 450.0)])
+    working[0, 0::5] = np.nan
+    resting[0, 0::3] = np.nan
+    reference = still_reference(times, [working, resting], hips[None])
+    deviation = [foot[0] - np.nanmedian(foot[0], axis=0) for foot in (working, resting)]
+    both = np.isfinite(deviation[0][:, 0]) & np.isfinite(deviation[1][:, 0])
+    assert_allclose(reference[0][both], 0.5 * (deviation[0][both] + deviation[1][both]), rtol=1e-12)
+    only_resting = ~np.isfinite(deviation[0][:, 0]) & np.isfinite(deviation[1][:, 0])
+    assert only_resting.any()
+    assert_allclose(reference[0][only_resting], deviation[1][only_resting], rtol=1e-12)
+    assert np.all(np.isnan(reference[0][0::15]))  # neither foot seen
+
+
+def test_a_resting_foot_that_rides_the_seat_is_left_out() -> None:
+    hips = _hips(TIMES)
+    working = np.array([820.0, 610.0]) + _sway(TIMES)
+    riding = hips + np.array([90.0, 160.0])
+    reference = still_reference(TIMES, [working[None], riding[None]], hips[None])
+    # The working foot alone, as given: a machine whose seat carries the resting foot keeps its track.
+    assert_array_equal(reference, working[None])
+    assert still_reference(TIMES, [riding[None]], hips[None]) is None
+
+
 def _shifted_copy(bundle: Path, out: Path, shift) -> Path:
     """A copy of ``bundle`` with every keypoint row moved by ``shift(row)`` pixels (``(dx, dy)``)."""
     shutil.copytree(bundle, out)
@@ -211,3 +264,21 @@ def test_a_view_that_jitters_as_a_whole_costs_the_acceleration_less(tmp_path: Pa
     # trials. The bounds leave half the gain and four trials of slack for other platforms' round-off.
     assert np.mean(corrected) < 0.95 * np.mean(slow_only)
     assert np.sum(np.array(corrected) < np.array(slow_only)) >= 8
+
+
+def test_a_resting_foot_on_the_floor_steadies_the_acceleration(tmp_path: Path, monkeypatch) -> None:
+    """The held-out family (a view's joints share half their jitter) with the resting foot on the floor."""
+    floor = replace(HELD_OUT, resting_foot_on_floor=True)
+    generate_cohort(tmp_path / "cohort", seed=5, spec=CohortSpec.small(), family=floor)
+    truth = Truth.read(tmp_path / "cohort")
+    bundles = sorted((tmp_path / "cohort").glob("P0*/week0*/*"))[:16]
+    relative = [str(b.relative_to(tmp_path / "cohort")) for b in bundles]
+    both = np.array([_acceleration_error(b, truth, r) for b, r in zip(bundles, relative, strict=True)])
+    monkeypatch.setattr(default.DefaultMethod, "_resting_foot", staticmethod(lambda data: []))
+    alone = np.array([_acceleration_error(b, truth, r) for b, r in zip(bundles, relative, strict=True)])
+    # Measured: the acceleration misses the sled's by 0.556 m/s^2 RMS with both feet against 0.563
+    # with the working foot alone, better in 14 of the 16 trials (seed 6: 0.536 against 0.547, 14).
+    # Most of that error is what 8-Hz frames cannot hold; the feet share only the jitter's part.
+    # Three trials of slack for other platforms' round-off.
+    assert np.mean(both) < np.mean(alone)
+    assert np.sum(both < alone) >= 11

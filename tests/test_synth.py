@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from estimation import run_cohort, run_trial
+from synth.capture import Pose, body
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -76,3 +77,21 @@ def test_no_patients_own_sensors_change_their_estimates_in_a_cohort(small_cohort
         assert a["reps"]["estimated"] == b["reps"]["estimated"]
         assert a["peak_force_n"]["estimated"] == b["peak_force_n"]["estimated"]
         assert a["peak_force_n"].get("interval") == b["peak_force_n"].get("interval")
+
+
+def test_a_resting_foot_on_the_floor_stays_where_the_seat_would_have_carried_it() -> None:
+    rail = np.array([-0.9, 0.4, 0.0]) / np.linalg.norm([-0.9, 0.4, 0.0])
+    x_hip = np.linspace(0.0, 0.35, 30)
+    flexion = 1.0 - x_hip / 0.35
+    joints = {}
+    for on_floor in (False, True):
+        pose = Pose(rail, np.array([0.1, 0.2, 4.0]), np.eye(3), "left", 0.43, 0.43, 1.0, 0.0, on_floor)
+        joints[on_floor] = body(x_hip, flexion, pose, hyperextends=False)[0]
+    # On the seat the resting (right) ankle travels with the hips; on the floor it stands where it
+    # started, so the two agree at the first frame and the floor's never moves.
+    carried, standing = joints[False]["ankle_right"], joints[True]["ankle_right"]
+    offset = carried - joints[False]["hip_right"]
+    np.testing.assert_allclose(offset, np.broadcast_to(offset[0], offset.shape), atol=1e-12)
+    np.testing.assert_allclose(standing, np.broadcast_to(carried[0], standing.shape), atol=1e-12)
+    np.testing.assert_array_equal(joints[True]["ankle_left"], joints[False]["ankle_left"])
+    np.testing.assert_array_equal(joints[True]["hip_right"], joints[False]["hip_right"])

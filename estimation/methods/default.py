@@ -32,7 +32,7 @@ from ..rail_depth import RailDepth, rail_depth
 from ..rail_orientation import still_point
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
-from ..still_reference import fast_motion, shared_part, still_joint_motion
+from ..still_reference import fast_motion, shared_part, still_joint_motion, still_reference
 from .base import Method
 
 #: Half-width of the band around the mean that a crossing must clear, in standard errors of the
@@ -101,6 +101,12 @@ class DefaultMethod(Method):
         return None if data.trial.joint == joint else joint_pixels(data, joint)
 
     @staticmethod
+    def _resting_foot(data: TrialData) -> list[np.ndarray]:
+        """The other foot's pixels, a candidate still reference (it may stand on the floor), unless tracked."""
+        joint = f"ankle_{'right' if data.trial.leg == 'left' else 'left'}"
+        return [] if data.trial.joint == joint else [joint_pixels(data, joint)[0]]
+
+    @staticmethod
     def _rail_fits(
         cameras: list, observed: dict[str, tuple[np.ndarray, np.ndarray]], foot: np.ndarray | None
     ) -> list[RailFit]:
@@ -129,12 +135,14 @@ class DefaultMethod(Method):
         fits = cls._rail_fits(data.cameras, observed, foot)
         if still is None:
             return fits, None
-        slow = still_joint_motion(data.keypoints.times, still[0], next(iter(observed.values()))[0])
+        times, tracked = data.keypoints.times, next(iter(observed.values()))[0]
+        reference = still_reference(times, [still[0], *cls._resting_foot(data)], tracked)
+        slow = None if reference is None else still_joint_motion(times, reference, tracked)
         if slow is None:
             return fits, None
         steady = cls._shared_part(data, observed, fits, slow, 0.0)
         corrected = cls._corrected_fits(data, observed, steady, foot)
-        both = steady + cls._shared_part(data, observed, corrected, fast_motion(still[0], slow), steady)
+        both = steady + cls._shared_part(data, observed, corrected, fast_motion(reference, slow), steady)
         candidates = [(fits, None), (corrected, steady), (cls._corrected_fits(data, observed, both, foot), both)]
         return min(candidates, key=lambda candidate: _median_residual(candidate[0]))
 
