@@ -21,8 +21,9 @@ it the same way, by what the trial itself shows.
 
 Where the resting foot stands still too (on the floor or the frame, not carried by the seat), it
 is a second reading of the same shared motion with its own noise: :func:`still_reference` averages
-the deviations of every candidate joint that passes the same checks, which halves the reference's
-own noise and so raises the share :func:`shared_part` can take out.
+it in with the working foot, which about halves the reference's own noise and so raises the share
+:func:`shared_part` can take out. A patient may shift that foot once or twice, so it joins only
+with its detail within a second of the working foot's, as the shoulders join the hips'.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from .displacement import first_principal_axis
+from .followers import FOLLOWER_WINDOW_S
 
 #: Width of the running median (s). Chosen on the tuning family's 505-test cohort at 8 Hz among
 #: 0.5, 1, 2 and 4 s (docs/methods.md): shared motion slower than this is followed, a single
@@ -91,9 +93,12 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
 
     Each candidate is kept where :func:`still_joint_motion` reads a motion off it: seen in enough
     frames by every view, and not moving with the tracked joint (a resting foot that the seat
-    carries moves with the hips, and is left out). Two or more kept candidates are averaged as
-    deviations from their own median position, frame by frame over those that saw it: each holds the
-    view's shared motion, and their own noise averages down.
+    carries moves with the hips, and is left out). Each kept candidate after the first is taken as
+    its deviation from its median position less the running median, over
+    :data:`~estimation.followers.FOLLOWER_WINDOW_S`, of its difference from the first's: a foot
+    moved once steps away and stays, and the running median follows the step. The deviations are
+    averaged frame by frame over the candidates that saw the frame: each holds the view's shared
+    motion, and their own noise averages down.
 
     Parameters
     ----------
@@ -114,11 +119,33 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
     kept = [joint for joint in candidates if still_joint_motion(times, joint, tracked) is not None]
     if len(kept) <= 1:
         return kept[0] if kept else None
-    deviations = np.stack([np.stack([_deviation(view)[0] for view in joint]) for joint in kept])
+    first = np.stack([_deviation(view)[0] for view in kept[0]])
+    width = max(round(FOLLOWER_WINDOW_S / float(np.median(np.diff(times)))), 1) | 1
+    others = [_following(np.stack([_deviation(view)[0] for view in joint]), first, width) for joint in kept[1:]]
+    deviations = np.stack([first, *others])
     seen = np.isfinite(deviations)
     count = seen.sum(axis=0)
     total = np.where(seen, deviations, 0.0).sum(axis=0)
     return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _following(deviation: np.ndarray, first: np.ndarray, width: int) -> np.ndarray:
+    """``deviation`` less its running median difference from ``first`` (``width`` frames), per view and axis.
+
+    A foot that is moved once (a patient who shifts the resting foot) steps away from the first
+    candidate and stays there; the running median follows the step, so only the two feet's
+    frame-to-frame detail differs, as the shoulders' does from the hips' (:mod:`estimation.followers`).
+    """
+    out = np.full(deviation.shape, np.nan)
+    frames = np.arange(deviation.shape[1])
+    for view in range(deviation.shape[0]):
+        difference = deviation[view] - first[view]
+        both = np.all(np.isfinite(difference), axis=1)
+        if both.sum() < MIN_FRAMES:
+            continue
+        filled = np.column_stack([np.interp(frames, frames[both], difference[both, k]) for k in range(2)])
+        out[view] = deviation[view] - median_filter(filled, size=(width, 1), mode="nearest")
+    return out
 
 
 def fast_motion(still: np.ndarray, motion: np.ndarray) -> np.ndarray:

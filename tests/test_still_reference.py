@@ -150,25 +150,41 @@ def test_a_second_still_foot_raises_the_share_taken_out() -> None:
         fast = fast_motion(reference, np.zeros(reference.shape))
         gains.append(float(np.median(shared_part(fast, [residual], [across])[0] / fast[0])))
     # The Wiener gain of the shared part (1.5 px) given one foot with 1.5 px of its own noise is
-    # 1.5^2 / (1.5^2 + 1.5^2) = 0.5; given the mean of two, whose own noise averages to a variance
-    # of 1.5^2 / 2, it is 2/3. Each is read off 4000 frames with a standard error of about 0.013:
-    # 0.05 is nearly four of them.
-    assert_allclose(gains, [0.5, 2 / 3], atol=0.05)
+    # 1.5^2 / (1.5^2 + 1.5^2) = 0.5. The two feet's mean has own noise of variance 1.5^2 / 2, plus a
+    # quarter of the running median (9 frames) of their difference, which is independent of their
+    # sum: (pi / 2) 2 (1.5^2) / 9 = 0.35 (1.5^2). So 1 / (1 + 0.5 + 0.35 / 4) = 0.63, against 2/3
+    # without the median. Each is read off 4000 frames with a standard error of about 0.013: 0.04
+    # is three of them.
+    assert_allclose(gains, [0.5, 0.63], atol=0.04)
 
 
-def test_the_second_foot_averages_in_where_it_was_seen() -> None:
-    times, working, resting, _ = _two_still_feet(np.random.default_rng(12), 200, 1.0)
-    hips = np.column_stack([600.0 + 36.0 * (1 - np.cos(2 * math.pi * times / 2.5)), np.full(times.size, 450.0)])
-    working[0, 0::5] = np.nan
-    resting[0, 0::3] = np.nan
-    reference = still_reference(times, [working, resting], hips[None])
-    deviation = [foot[0] - np.nanmedian(foot[0], axis=0) for foot in (working, resting)]
-    both = np.isfinite(deviation[0][:, 0]) & np.isfinite(deviation[1][:, 0])
-    assert_allclose(reference[0][both], 0.5 * (deviation[0][both] + deviation[1][both]), rtol=1e-12)
-    only_resting = ~np.isfinite(deviation[0][:, 0]) & np.isfinite(deviation[1][:, 0])
-    assert only_resting.any()
-    assert_allclose(reference[0][only_resting], deviation[1][only_resting], rtol=1e-12)
-    assert np.all(np.isnan(reference[0][0::15]))  # neither foot seen
+def test_the_second_foot_follows_the_first_where_either_was_seen() -> None:
+    sway = _sway(TIMES)
+    working, resting = np.array([820.0, 610.0]) + sway, np.array([700.0, 650.0]) + sway
+    working[0::5], resting[0::3] = np.nan, np.nan
+    reference = still_reference(TIMES, [working[None], resting[None]], _hips(TIMES)[None])
+    # Without noise both feet show the sway, less medians over different frames. The second is
+    # re-centred on the first by the running median of their difference (a constant here), so
+    # the reference is the working foot's deviation wherever either foot was seen.
+    expected = sway - np.nanmedian(working - [820.0, 610.0], axis=0)
+    seen = np.isfinite(working[:, 0]) | np.isfinite(resting[:, 0])
+    assert_allclose(reference[0][seen], expected[seen], atol=1e-9)
+    assert np.all(np.isnan(reference[0][~seen]))
+
+
+def test_a_resting_foot_moved_mid_recording_does_not_move_the_reference() -> None:
+    rng = np.random.default_rng(13)
+    sway = _sway(TIMES)
+    working = np.array([820.0, 610.0]) + sway + rng.normal(0, 1.0, (TIMES.size, 2))
+    moved = np.where(TIMES[:, None] > 17.0, [30.0, -12.0], 0.0)  # the patient shifts the resting foot
+    resting = np.array([700.0, 650.0]) + sway + rng.normal(0, 1.0, (TIMES.size, 2)) + moved
+    hips = _hips(TIMES)[None]
+    slow = still_joint_motion(TIMES, still_reference(TIMES, [working[None], resting[None]], hips), hips)
+    error = slow[0] - (sway - np.median(sway, axis=0))
+    # Measured 0.61 px RMS (the working foot alone: 0.57; the same feet without the move: 0.55):
+    # the feet's noise through the running medians. Had the move leaked into the mean, half of its
+    # 32 px over half the recording would read about 11 px.
+    assert np.sqrt(np.mean((error - np.median(error, axis=0)) ** 2)) < 1.0
 
 
 def test_a_resting_foot_that_rides_the_seat_is_left_out() -> None:
@@ -277,7 +293,7 @@ def test_a_resting_foot_on_the_floor_steadies_the_acceleration(tmp_path: Path, m
     monkeypatch.setattr(default.DefaultMethod, "_resting_foot", staticmethod(lambda data: []))
     alone = np.array([_acceleration_error(b, truth, r) for b, r in zip(bundles, relative, strict=True)])
     # Measured: the acceleration misses the sled's by 0.556 m/s^2 RMS with both feet against 0.563
-    # with the working foot alone, better in 14 of the 16 trials (seed 6: 0.536 against 0.547, 14).
+    # with the working foot alone, better in 14 of the 16 trials (seed 6: 0.540 against 0.547, 14).
     # Most of that error is what 8-Hz frames cannot hold; the feet share only the jitter's part.
     # Three trials of slack for other platforms' round-off.
     assert np.mean(both) < np.mean(alone)
