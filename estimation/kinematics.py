@@ -35,6 +35,8 @@ class TrackEstimate:
     shared_motion_px: float | None = None
     #: The hips' rail depth and its standard error (:mod:`estimation.rail_depth`), where it was read.
     rail_depth: RailDepth | None = None
+    #: The still joints the shared motion was read off, where it was taken out.
+    still_joints: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,7 @@ class Kinematics:
     frame_times: np.ndarray
     geometry: dict[str, Any] | None = None
     shared_motion_px: float | None = None
+    shared_motion_joints: tuple[str, ...] = ()
     rail_depth: RailDepth | None = None
     #: Stretches of the window (s) longer than :data:`MIN_GAP_S` without a frame in the track.
     frame_gaps_s: tuple[tuple[float, float], ...] = ()

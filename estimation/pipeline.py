@@ -48,6 +48,7 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
         frame_times=times,
         geometry=estimate.geometry,
         shared_motion_px=estimate.shared_motion_px,
+        shared_motion_joints=estimate.still_joints,
         rail_depth=estimate.rail_depth,
         frame_gaps_s=frame_gaps(times, estimate.used, window),
     )

@@ -28,6 +28,8 @@ with its detail within a second of the working foot's, as the shoulders join the
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.ndimage import median_filter
 
@@ -88,7 +90,18 @@ def still_joint_motion(
     return motion
 
 
-def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np.ndarray) -> np.ndarray | None:
+@dataclass(frozen=True)
+class StillReference:
+    """What :func:`still_reference` found: the reference's pixels and which candidates it holds."""
+
+    #: ``(n_views, n, 2)``: the one kept candidate's pixels as given, or the kept candidates' mean
+    #: deviation (``nan`` where none saw the frame).
+    pixels: np.ndarray
+    #: Indices of the kept candidates, in the order given.
+    kept: tuple[int, ...]
+
+
+def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np.ndarray) -> StillReference | None:
     """One still reference, per view, from the candidate joints that stand still.
 
     Each candidate is kept where :func:`still_joint_motion` reads a motion off it: seen in enough
@@ -112,13 +125,13 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
 
     Returns
     -------
-    ndarray, shape (n_views, n, 2), or None
-        The one kept candidate's pixels as given, the kept candidates' mean deviation (``nan``
-        where none saw the frame), or ``None`` where none stands still.
+    StillReference or None
+        ``None`` where no candidate stands still.
     """
-    kept = [joint for joint in candidates if still_joint_motion(times, joint, tracked) is not None]
+    indices = tuple(k for k, joint in enumerate(candidates) if still_joint_motion(times, joint, tracked) is not None)
+    kept = [candidates[k] for k in indices]
     if len(kept) <= 1:
-        return kept[0] if kept else None
+        return StillReference(kept[0], indices) if kept else None
     first = np.stack([_deviation(view)[0] for view in kept[0]])
     width = max(round(FOLLOWER_WINDOW_S / float(np.median(np.diff(times)))), 1) | 1
     others = [_following(np.stack([_deviation(view)[0] for view in joint]), first, width) for joint in kept[1:]]
@@ -126,7 +139,7 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
     seen = np.isfinite(deviations)
     count = seen.sum(axis=0)
     total = np.where(seen, deviations, 0.0).sum(axis=0)
-    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    return StillReference(np.where(count > 0, total / np.maximum(count, 1), np.nan), indices)
 
 
 def _following(deviation: np.ndarray, first: np.ndarray, width: int) -> np.ndarray:

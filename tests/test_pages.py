@@ -69,6 +69,19 @@ def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) 
     assert quality["rail_depth_m"] > 0 and f"{quality['rail_depth_m']:.2f} m from the camera" in page
 
 
+def test_the_trial_page_names_the_feet_the_shared_motion_was_read_off(clinic_world, done_trial) -> None:
+    owner, run = _client(clinic_world["owner"]), done_trial.current_run
+    for joints, words in (
+        (["ankle_left", "ankle_right"], "read off both feet, which stood still (ankle_left and ankle_right)"),
+        (["ankle_left"], "read off the still ankle_left"),
+        (None, "read off the working foot on the plate"),  # a result stored before the field existed
+    ):
+        quality = {**run.result["quality"], "shared_image_motion_px": 2.5, "shared_image_motion_joints": joints}
+        run.result = {**run.result, "quality": {k: v for k, v in quality.items() if v is not None}}
+        run.save(update_fields=["result"])
+        assert words in owner.get(f"/trials/{done_trial.pk}/").content.decode()
+
+
 def test_the_trial_page_says_when_the_peak_is_not_calibrated(clinic_world, done_trial) -> None:
     """A peak without the force plates' calibration is the smoothed force's largest value, which reads low."""
     owner = _client(clinic_world["owner"])

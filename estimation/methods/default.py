@@ -78,7 +78,9 @@ class DefaultMethod(Method):
             raise too_few_frames(data, max(frames[joint] for joint in joints))
         still = self._working_foot(data)
         foot = _foot_place(data.cameras, still)
-        fits, correction = self._steady_fits(data, {joint: observed[joint] for joint in fitted}, still, foot)
+        fits, correction, references = self._steady_fits(
+            data, {joint: observed[joint] for joint in fitted}, still, foot
+        )
         candidates = {j: observed[j] for j in riders if frames[j] >= MIN_FRAMES}
         position, information = self._merged(data, fits, candidates, correction, foot)
         removed = None if correction is None else round(float(np.sqrt(np.mean(np.sum(correction**2, axis=2)))), 2)
@@ -92,7 +94,8 @@ class DefaultMethod(Method):
             "trajectories": trajectories(times, {j: f.points for j, f in zip(fitted, fits, strict=True)}),
         }
         depth = _rail_depth(data, fits, still)
-        return TrackEstimate(track, np.isfinite(position) & (information > 0), rms, geometry, removed, depth)
+        used = np.isfinite(position) & (information > 0)
+        return TrackEstimate(track, used, rms, geometry, removed, depth, still_joints=references)
 
     @staticmethod
     def _working_foot(data: TrialData) -> tuple[np.ndarray, np.ndarray] | None:
@@ -101,10 +104,10 @@ class DefaultMethod(Method):
         return None if data.trial.joint == joint else joint_pixels(data, joint)
 
     @staticmethod
-    def _resting_foot(data: TrialData) -> list[np.ndarray]:
+    def _resting_foot(data: TrialData) -> dict[str, np.ndarray]:
         """The other foot's pixels, a candidate still reference (it may stand on the floor), unless tracked."""
         joint = f"ankle_{'right' if data.trial.leg == 'left' else 'left'}"
-        return [] if data.trial.joint == joint else [joint_pixels(data, joint)[0]]
+        return {} if data.trial.joint == joint else {joint: joint_pixels(data, joint)[0]}
 
     @staticmethod
     def _rail_fits(
@@ -122,29 +125,33 @@ class DefaultMethod(Method):
         observed: dict[str, tuple[np.ndarray, np.ndarray]],
         still: tuple[np.ndarray, np.ndarray] | None,
         foot: np.ndarray | None,
-    ) -> tuple[list[RailFit], np.ndarray | None]:
+    ) -> tuple[list[RailFit], np.ndarray | None, tuple[str, ...]]:
         """The rail fits, with the views' shared image motion taken out where the views then agree better.
 
         The foot's slow motion, scaled per view by the share the hips' residuals have in common with
         it (:func:`~estimation.still_reference.shared_part`), is one correction; that plus the foot's
         fast motion scaled the same way, measured on the slowly corrected fits, is the other. Of the
         plain fits and the two corrections, the one with the lowest median reprojection residual is
-        kept; none where the foot is the tracked joint (``still`` is ``None``). Returns the fits and
-        the motion taken out (``None`` where none was).
+        kept; none where the foot is the tracked joint (``still`` is ``None``). The resting foot joins
+        the working foot's reading where it stands still too (:func:`~estimation.still_reference.still_reference`).
+        Returns the fits, the motion taken out (``None`` where none was) and the joints it was read off.
         """
         fits = cls._rail_fits(data.cameras, observed, foot)
         if still is None:
-            return fits, None
+            return fits, None, ()
         times, tracked = data.keypoints.times, next(iter(observed.values()))[0]
-        reference = still_reference(times, [still[0], *cls._resting_foot(data)], tracked)
-        slow = None if reference is None else still_joint_motion(times, reference, tracked)
+        feet = {f"ankle_{data.trial.leg}": still[0]} | cls._resting_foot(data)
+        reference = still_reference(times, list(feet.values()), tracked)
+        slow = None if reference is None else still_joint_motion(times, reference.pixels, tracked)
         if slow is None:
-            return fits, None
+            return fits, None, ()
         steady = cls._shared_part(data, observed, fits, slow, 0.0)
         corrected = cls._corrected_fits(data, observed, steady, foot)
-        both = steady + cls._shared_part(data, observed, corrected, fast_motion(reference, slow), steady)
+        both = steady + cls._shared_part(data, observed, corrected, fast_motion(reference.pixels, slow), steady)
         candidates = [(fits, None), (corrected, steady), (cls._corrected_fits(data, observed, both, foot), both)]
-        return min(candidates, key=lambda candidate: _median_residual(candidate[0]))
+        chosen, correction = min(candidates, key=lambda candidate: _median_residual(candidate[0]))
+        names = tuple(list(feet)[k] for k in reference.kept)
+        return chosen, correction, (() if correction is None else names)
 
     @staticmethod
     def _shared_part(
