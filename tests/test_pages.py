@@ -73,7 +73,8 @@ def test_the_trial_page_names_the_feet_the_shared_motion_was_read_off(clinic_wor
     owner, run = _client(clinic_world["owner"]), done_trial.current_run
     for joints, words in (
         (["ankle_left", "ankle_right"], "read off both feet, which stood still (ankle_left and ankle_right)"),
-        (["ankle_left"], "read off the still ankle_left"),
+        ([f"ankle_{done_trial.leg}"], "read off the working foot on the plate"),
+        ([f"ankle_{'left' if done_trial.leg == 'right' else 'right'}"], "read off the resting foot (ankle_"),
         (None, "read off the working foot on the plate"),  # a result stored before the field existed
     ):
         quality = {**run.result["quality"], "shared_image_motion_px": 2.5, "shared_image_motion_joints": joints}
