@@ -109,11 +109,27 @@ def follower_on_track(
     if not follows_track(fit, position, direction):
         return None
     own = fit.position_along(direction)
-    difference = own - position
+    information = fit.information * (track_scale_px / own_scale) ** 2
+    detail = detail_on(own, position, times, window_s=window_s)
+    return replace(fit, position=detail, direction=np.asarray(direction, dtype=float), information=information)
+
+
+def detail_on(own: np.ndarray, reference: np.ndarray, times: np.ndarray, *, window_s: float) -> np.ndarray:
+    """``own`` less the running median, over ``window_s``, of its difference from ``reference``.
+
+    The reference's slow motion with ``own``'s frame-to-frame detail. The difference is filled by
+    linear interpolation over the frames where either is ``nan``; at least one frame must hold both.
+
+    Parameters
+    ----------
+    own, reference : ndarray, shape (n,)
+    times : ndarray, shape (n,)
+        Frame times (s): the running median spans ``window_s`` of median frame intervals.
+    window_s : float, keyword-only
+    """
+    difference = own - reference
     seen = np.isfinite(difference)
     frames = np.arange(difference.size)
     filled = np.interp(frames, frames[seen], difference[seen])
     width = max(round(window_s / float(np.median(np.diff(times)))), 1) | 1
-    slow = median_filter(filled, size=width, mode="nearest")
-    information = fit.information * (track_scale_px / own_scale) ** 2
-    return replace(fit, position=own - slow, direction=np.asarray(direction, dtype=float), information=information)
+    return own - median_filter(filled, size=width, mode="nearest")

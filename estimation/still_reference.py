@@ -34,7 +34,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from .displacement import first_principal_axis
-from .followers import FOLLOWER_WINDOW_S
+from .followers import FOLLOWER_WINDOW_S, detail_on
 
 #: Width of the running median (s). Chosen on the tuning family's 505-test cohort at 8 Hz among
 #: 0.5, 1, 2 and 4 s (docs/methods.md): shared motion slower than this is followed, a single
@@ -92,11 +92,13 @@ def still_joint_motion(
 
 @dataclass(frozen=True)
 class StillReference:
-    """What :func:`still_reference` found: the reference's pixels and which candidates it holds."""
+    """What :func:`still_reference` found: the reference, its slow motion and which candidates it holds."""
 
     #: ``(n_views, n, 2)``: the one kept candidate's pixels as given, or the kept candidates' mean
     #: deviation (``nan`` where none saw the frame).
     pixels: np.ndarray
+    #: ``(n_views, n, 2)``: its slow motion, :func:`still_joint_motion` of ``pixels``.
+    motion: np.ndarray
     #: Indices of the kept candidates, in the order given.
     kept: tuple[int, ...]
 
@@ -126,38 +128,41 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
     Returns
     -------
     StillReference or None
-        ``None`` where no candidate stands still.
+        ``None`` where no candidate stands still, or where their mean's motion is refused as a
+        single candidate's would be.
     """
-    indices = tuple(k for k, joint in enumerate(candidates) if still_joint_motion(times, joint, tracked) is not None)
-    kept = [candidates[k] for k in indices]
-    if len(kept) <= 1:
-        return StillReference(kept[0], indices) if kept else None
-    first = np.stack([_deviation(view)[0] for view in kept[0]])
-    width = max(round(FOLLOWER_WINDOW_S / float(np.median(np.diff(times)))), 1) | 1
-    others = [_following(np.stack([_deviation(view)[0] for view in joint]), first, width) for joint in kept[1:]]
-    deviations = np.stack([first, *others])
+    motions = [still_joint_motion(times, joint, tracked) for joint in candidates]
+    indices = tuple(k for k, motion in enumerate(motions) if motion is not None)
+    if len(indices) <= 1:
+        return StillReference(candidates[indices[0]], motions[indices[0]], indices) if indices else None
+    first, *others = (np.stack([_deviation(view)[0] for view in candidates[k]]) for k in indices)
+    deviations = np.stack([first, *(_following(times, deviation, first) for deviation in others)])
     seen = np.isfinite(deviations)
     count = seen.sum(axis=0)
     total = np.where(seen, deviations, 0.0).sum(axis=0)
-    return StillReference(np.where(count > 0, total / np.maximum(count, 1), np.nan), indices)
+    pooled = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+    motion = still_joint_motion(times, pooled, tracked)
+    return None if motion is None else StillReference(pooled, motion, indices)
 
 
-def _following(deviation: np.ndarray, first: np.ndarray, width: int) -> np.ndarray:
-    """``deviation`` less its running median difference from ``first`` (``width`` frames), per view and axis.
+def _following(times: np.ndarray, deviation: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """``deviation`` re-centred on ``first``, per view and axis (:func:`~estimation.followers.detail_on`).
 
     A foot that is moved once (a patient who shifts the resting foot) steps away from the first
     candidate and stays there; the running median follows the step, so only the two feet's
-    frame-to-frame detail differs, as the shoulders' does from the hips' (:mod:`estimation.followers`).
+    frame-to-frame detail differs, as the shoulders' does from the hips'. ``nan`` in a view where the
+    two were seen together in fewer than :data:`MIN_FRAMES` frames.
     """
     out = np.full(deviation.shape, np.nan)
-    frames = np.arange(deviation.shape[1])
     for view in range(deviation.shape[0]):
-        difference = deviation[view] - first[view]
-        both = np.all(np.isfinite(difference), axis=1)
-        if both.sum() < MIN_FRAMES:
-            continue
-        filled = np.column_stack([np.interp(frames, frames[both], difference[both, k]) for k in range(2)])
-        out[view] = deviation[view] - median_filter(filled, size=(width, 1), mode="nearest")
+        both = np.all(np.isfinite(deviation[view] - first[view]), axis=1)
+        if both.sum() >= MIN_FRAMES:
+            out[view] = np.column_stack(
+                [
+                    detail_on(deviation[view, :, k], first[view, :, k], times, window_s=FOLLOWER_WINDOW_S)
+                    for k in range(2)
+                ]
+            )
     return out
 
 

@@ -32,7 +32,7 @@ from ..rail_depth import RailDepth, rail_depth
 from ..rail_orientation import still_point
 from ..repetitions import count_repetitions
 from ..smoothing import Track, spline_track
-from ..still_reference import fast_motion, shared_part, still_joint_motion, still_reference
+from ..still_reference import fast_motion, shared_part, still_reference
 from .base import Method
 
 #: Half-width of the band around the mean that a crossing must clear, in standard errors of the
@@ -142,9 +142,9 @@ class DefaultMethod(Method):
         times, tracked = data.keypoints.times, next(iter(observed.values()))[0]
         feet = {f"ankle_{data.trial.leg}": still[0]} | cls._resting_foot(data)
         reference = still_reference(times, list(feet.values()), tracked)
-        slow = None if reference is None else still_joint_motion(times, reference.pixels, tracked)
-        if slow is None:
+        if reference is None:
             return fits, None, ()
+        slow = reference.motion
         steady = cls._shared_part(data, observed, fits, slow, 0.0)
         corrected = cls._corrected_fits(data, observed, steady, foot)
         both = steady + cls._shared_part(data, observed, corrected, fast_motion(reference.pixels, slow), steady)
