@@ -15,12 +15,12 @@ import numpy as np
 from . import __version__
 from .calibrate import force_at_rest, interior_peak, peak_features
 from .io import TrialData
-from .kinematics import Kinematics
+from .kinematics import Kinematics, trial_window
 from .machine import Machine
 from .methods import get_method
 from .rail_depth import depth_gain
 from .repetitions import count_repetitions, repetition_table
-from .scoring import count_error, encoder_displacement, estimate_clock_offset, nrmse, rmse, sample_at
+from .scoring import count_error, encoder_displacement, estimate_clock_offset, nrmse, rmse, sample_at, sensor_range
 from .smoothing import Track
 
 RESULT_FORMAT = "aclpress-result/1"
@@ -39,6 +39,10 @@ class Measured:
     peak_force_n: float | None
     #: The machine's count: the paper's rule on the encoder's own samples inside the window.
     repetitions: int | None = None
+    #: The range (max - min) of the encoder's and the plate's own samples inside the window: what
+    #: the result's NRMSE divides by (:func:`~estimation.scoring.nrmse`).
+    displacement_range_m: float | None = None
+    force_range_n: float | None = None
 
 
 def estimate_force(kin: Kinematics, data: TrialData, *, machine: Machine | None = None) -> np.ndarray | None:
@@ -59,8 +63,9 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
     if data.encoder is None and data.force_plate is None:
         return None
     grid = kin.track.time_s
+    window = trial_window(data)
     offset = 0.0
-    displacement = force = peak = reps = None
+    displacement = force = peak = reps = displacement_range = force_range = None
     if data.encoder is not None:
         enc_t, counts = data.encoder
         enc_x = encoder_displacement(counts, data.trial.machine)
@@ -69,12 +74,14 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
         displacement = sample_at(enc_t, enc_x, grid, offset_s=offset)
         in_window = (enc_t >= grid[0] + offset) & (enc_t <= grid[-1] + offset)
         reps = count_repetitions(enc_x[in_window]) if in_window.sum() >= 2 else None
+        displacement_range = sensor_range(enc_t, enc_x, window, offset_s=offset)
     if data.force_plate is not None:
         fp_t, fp_f = data.force_plate
         force = sample_at(fp_t, fp_f, grid, offset_s=offset)
         inside = (fp_t >= grid[0] + offset) & (fp_t <= grid[-1] + offset)
         peak = float(np.max(fp_f[inside])) if inside.any() else None
-    return Measured(offset, displacement, force, peak, reps)
+        force_range = sensor_range(fp_t, fp_f, window, offset_s=offset)
+    return Measured(offset, displacement, force, peak, reps, displacement_range, force_range)
 
 
 def _quality(kin: Kinematics, data: TrialData, depth_scale: float) -> dict[str, Any]:
@@ -189,14 +196,17 @@ def _measured_repetitions(
     return _repetitions(meas_track, force, machine, frame_times, None)
 
 
-def _accuracy(kin: Kinematics, force, meas_x, meas_f, reps_est, reps_meas) -> dict[str, float | None]:
+def _accuracy(kin: Kinematics, force, measured: Measured | None, reps_est, reps_meas) -> dict[str, float | None]:
+    """Errors against the sensors, each NRMSE over the sensor's own range in the window."""
     x = kin.track.displacement_m
+    meas_x = measured.displacement_m if measured else None
+    meas_f = measured.force_n if measured else None
     with_force = force is not None and meas_f is not None
     return {
         "displacement_rmse_m": rmse(x, meas_x) if meas_x is not None else None,
-        "displacement_nrmse": nrmse(x, meas_x) if meas_x is not None else None,
+        "displacement_nrmse": nrmse(x, meas_x, spread=measured.displacement_range_m) if meas_x is not None else None,
         "force_rmse_n": rmse(force, meas_f) if with_force else None,
-        "force_nrmse": nrmse(force, meas_f) if with_force else None,
+        "force_nrmse": nrmse(force, meas_f, spread=measured.force_range_n) if with_force else None,
         "reps_error": count_error(reps_est, reps_meas),
     }
 
@@ -249,7 +259,7 @@ def build_result(
         },
         "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
         "clock_offset_s": measured.clock_offset_s if measured else None,
-        "accuracy": _accuracy(kin, force, meas_x, meas_f, reps_est, reps_meas),
+        "accuracy": _accuracy(kin, force, measured, reps_est, reps_meas),
         "quality": _quality(kin, data, depth),
         "repetitions": repetitions,
         "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),

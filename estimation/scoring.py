@@ -41,14 +41,31 @@ def rmse(estimate: np.ndarray, measured: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean((estimate[ok] - measured[ok]) ** 2)))
 
 
-def nrmse(estimate: np.ndarray, measured: np.ndarray) -> float | None:
-    """RMSE divided by the range (max - min) of the measured samples; ``None`` for a flat signal."""
+def nrmse(estimate: np.ndarray, measured: np.ndarray, *, spread: float | None = None) -> float | None:
+    """RMSE divided by the measured range; ``None`` for a flat signal.
+
+    ``spread`` is that range (max - min) of the sensor's own samples in the window, as the result
+    document defines it (``docs/formats.md``): a range read off ``measured``, the sensor resampled at
+    the estimate's times, misses the peaks between those times, so it would shrink with a coarser
+    output grid and make the same error look larger. Without ``spread``, the range of ``measured``
+    where both are finite.
+    """
     error = rmse(estimate, measured)
-    ok = np.isfinite(estimate) & np.isfinite(measured)
     if error is None:
         return None
-    spread = float(np.ptp(measured[ok]))
+    if spread is None:
+        ok = np.isfinite(estimate) & np.isfinite(measured)
+        spread = float(np.ptp(measured[ok]))
     return error / spread if spread > 0 else None
+
+
+def sensor_range(
+    sensor_time: np.ndarray, values: np.ndarray, window: tuple[float, float], *, offset_s: float = 0.0
+) -> float | None:
+    """Max - min of a sensor's own finite samples inside ``window`` (camera clock); ``None`` if it has none there."""
+    sensor_time, values = np.asarray(sensor_time), np.asarray(values)
+    inside = (sensor_time >= window[0] + offset_s) & (sensor_time <= window[1] + offset_s) & np.isfinite(values)
+    return float(np.ptp(values[inside])) if inside.any() else None
 
 
 def count_error(estimated: float | None, measured: float | None) -> float | None:

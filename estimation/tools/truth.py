@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..cohort import CohortTrial
-from ..scoring import count_error, nrmse
+from ..kinematics import trial_window
+from ..scoring import count_error, nrmse, sensor_range
 from ..summary import TREND_LOAD_BW, TrialSummary, cohort_trends, same_load, table_one
 from ..trends import linear_trend
 
@@ -40,16 +41,24 @@ class Truth:
         return np.loadtxt(self.folder / self.trial(path)["series"], delimiter=",", skiprows=1, ndmin=2)
 
 
-def _against_truth(result: dict[str, Any], series: np.ndarray) -> tuple[float | None, float | None]:
-    """Displacement and force NRMSE of the estimate against the true series at the estimate's times."""
+def _against_truth(
+    result: dict[str, Any], series: np.ndarray, window: tuple[float, float]
+) -> tuple[float | None, float | None]:
+    """Displacement and force NRMSE of the estimate against the true series at the estimate's times.
+
+    Each divides by the true series' own range inside ``window`` (its 50-Hz samples), so that the
+    figure does not depend on the estimate's output grid (:func:`~estimation.scoring.nrmse`).
+    """
     t = np.asarray(result["displacement"]["time_s"], dtype=float)
     true_x = np.interp(t, series[:, 0], series[:, 1])
     true_f = np.interp(t, series[:, 0], series[:, 2])
     estimate_x = np.asarray([np.nan if v is None else v for v in result["displacement"]["estimated_m"]])
-    displacement = nrmse(estimate_x, true_x)
+    displacement = nrmse(estimate_x, true_x, spread=sensor_range(series[:, 0], series[:, 1], window))
     force_values = result["force"]["estimated_n"]
-    force = nrmse(np.asarray([np.nan if v is None else v for v in force_values]), true_f) if force_values else None
-    return displacement, force
+    if not force_values:
+        return displacement, None
+    estimate_f = np.asarray([np.nan if v is None else v for v in force_values])
+    return displacement, nrmse(estimate_f, true_f, spread=sensor_range(series[:, 0], series[:, 2], window))
 
 
 def truth_rows(trials: list[CohortTrial], truth: Truth, root: Path) -> list[TrialSummary]:
@@ -60,7 +69,7 @@ def truth_rows(trials: list[CohortTrial], truth: Truth, root: Path) -> list[Tria
             continue
         path = str(trial.bundle.path.relative_to(root))
         known, result = truth.trial(path), trial.result
-        displacement, force = _against_truth(result, truth.series(path))
+        displacement, force = _against_truth(result, truth.series(path), trial_window(trial.data))
         info = result["trial"]
         rows.append(
             TrialSummary(
