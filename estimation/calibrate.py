@@ -36,7 +36,9 @@ From the trials that carry an encoder and a force plate, for each patient, using
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -138,29 +140,26 @@ def _machine_for(others: list[Instrumented], reference: Machine) -> Machine | No
     return solve_machine(total, reference) if total.samples >= 10 else None
 
 
-def peak_features(
-    track: Track, force_n: np.ndarray, rest_n: float, *, uniform_force_n: np.ndarray | None = None
-) -> np.ndarray:
+def peak_features(track: Track, rest_n: float, *, force_of: Callable[[Track], np.ndarray]) -> np.ndarray:
     """``(1, push, return, return speed^2, push speed^2, uniform push, uniform return)`` of a trial.
 
-    ``push`` and ``return`` are the largest estimated force above the force at rest while the
-    track rises and while it returns (either falls back on the other when a phase is absent),
-    inside :data:`PEAK_EDGE_S` of its edges; the last two are the same of ``track.uniform`` (the
-    frames under one penalty, ``uniform_force_n`` its force), or of the track itself where it has
-    none. The locally adaptive track follows a slam that the frames hold, and its peak also
-    follows the frames' noise where they do not: the least squares of :func:`_peak_terms` weighs
-    the two on each cohort's own plates.
+    ``push`` and ``return`` are the largest estimated force (``force_of`` a track) above the force
+    at rest while the track rises and while it returns (either falls back on the other when a phase
+    is absent), inside :data:`PEAK_EDGE_S` of its edges, read on the track's ``fine`` twin where it
+    has one; the last two are the same of ``track.uniform`` (the frames under one penalty), or of
+    the track itself where it has none. The locally adaptive track follows a slam that the frames
+    hold, and its peak also follows the frames' noise where they do not: the least squares of
+    :func:`_peak_terms` weighs the two on each cohort's own plates.
     """
-    if track.uniform is not None and uniform_force_n is None:
-        raise ValueError("peak_features: the track has a uniform twin, so its force uniform_force_n is needed")
-    own = _phase_peaks(track, force_n, rest_n)
-    uniform = _phase_peaks(track.uniform, uniform_force_n, rest_n) if track.uniform is not None else own
+    own = _phase_peaks(track, rest_n, force_of)
+    uniform = _phase_peaks(track.uniform, rest_n, force_of) if track.uniform is not None else own
     return np.concatenate([own, uniform[1:3]])
 
 
-def _phase_peaks(track: Track, force_n: np.ndarray, rest_n: float) -> np.ndarray:
+def _phase_peaks(track: Track, rest_n: float, force_of: Callable[[Track], np.ndarray]) -> np.ndarray:
     """``(1, push, return, return speed^2, push speed^2)``: see :func:`peak_features`."""
-    v = track.velocity_mps
+    track = track.fine if track.fine is not None else track
+    force_n, v = force_of(track), track.velocity_mps
     inside = _interior(track.time_s, force_n, PEAK_EDGE_S)
     rising, returning = inside & (v >= 0), inside & (v < 0)
     push = float(np.max(force_n[rising])) if rising.any() else float(np.max(force_n[inside]))
@@ -177,8 +176,7 @@ def _peak_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tu
     others = [s for s in others if s.peak_force_n > 0]
     for sample in others:
         rest.append(force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg))
-        uniform = None if sample.track.uniform is None else _force(sample, machine, sample.track.uniform)
-        rows.append(peak_features(sample.track, _force(sample, machine), rest[-1], uniform_force_n=uniform))
+        rows.append(peak_features(sample.track, rest[-1], force_of=partial(_force, sample, machine)))
         measured.append(sample.peak_force_n)
     features, rest, measured = np.array(rows), np.asarray(rest), np.asarray(measured)
     if len(rows) < features.shape[1] + 3 or not np.all(np.isfinite(features)):

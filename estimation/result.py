@@ -116,16 +116,20 @@ def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: M
     Uncalibrated: the largest estimated force (inside the method's edge margin). Calibrated
     (:mod:`estimation.calibrate`, on other patients' force plates): the force at rest plus
     ``machine.peak_model`` applied to the trial's :func:`~estimation.calibrate.peak_features`
-    (of its track and of the track's uniform twin, where it has one).
+    (of its track and of the track's uniform twin, where it has one). Either is read on the track's
+    ``fine`` twin where it has one (:data:`~estimation.smoothing.PEAK_STEP_S`).
     """
     if force is None:
         return {"estimated": None}
+
+    def force_of(track: Track) -> np.ndarray:
+        return estimate_force(replace(kin, track=track), data, machine=machine)
+
     if machine.peak_model is None:
-        return {"estimated": interior_peak(kin.track.time_s, force, get_method(kin.method).peak_edge_s)}
+        reading = kin.track.fine if kin.track.fine is not None else kin.track
+        return {"estimated": interior_peak(reading.time_s, force_of(reading), get_method(kin.method).peak_edge_s)}
     rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
-    uniform = kin.track.uniform
-    uniform_force = None if uniform is None else estimate_force(replace(kin, track=uniform), data, machine=machine)
-    features = peak_features(kin.track, force, rest, uniform_force_n=uniform_force)
+    features = peak_features(kin.track, rest, force_of=force_of)
     # A fit stored before the uniform track's peaks joined the model (December 2026) has five
     # coefficients, on the first five features: it applies to those until the machine is re-fitted.
     model = np.asarray(machine.peak_model)

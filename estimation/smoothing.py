@@ -44,6 +44,9 @@ class Track:
     #: The same frames smoothed under one penalty over the whole window, where the track's penalty
     #: adapts locally (:func:`spline_track`): the peak model reads both (:mod:`estimation.calibrate`).
     uniform: Track | None = None
+    #: The same curve on a grid of :data:`PEAK_STEP_S`, where a spline gives one: the peak is read
+    #: there (:mod:`estimation.calibrate`), since the output grid would miss the top of a short push.
+    fine: Track | None = None
 
     def corrected(self, *, lag_s: float = 0.0, lead_s: float = 0.0, gain: float = 1.0) -> Track:
         """The track advanced by ``lag_s``, led by ``lead_s`` and scaled by ``gain``, in that order.
@@ -67,8 +70,11 @@ class Track:
         if lead_s:
             jerk = np.gradient(a, t) if t.size > 1 else np.zeros_like(a)
             x, raw, v, a = x + lead_s * v, raw + lead_s * v, v + lead_s * a, a + lead_s * jerk
-        uniform = self.uniform.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain) if self.uniform is not None else None
-        return Track(t, gain * raw, gain * x, gain * v, gain * a, gain * self.standard_error_m, uniform)
+        twins = (
+            twin.corrected(lag_s=lag_s, lead_s=lead_s, gain=gain) if twin is not None else None
+            for twin in (self.uniform, self.fine)
+        )
+        return Track(t, gain * raw, gain * x, gain * v, gain * a, gain * self.standard_error_m, *twins)
 
 
 def uniform_grid(start: float, end: float, step: float) -> np.ndarray:
@@ -117,6 +123,11 @@ ADAPTIVE_WINDOW_S = 1.0
 #: at 8 Hz, 0.1, 0.125, 0.15, 0.175, 0.2 and 0.25 s read 94.52, 94.53, 94.55, 94.45, 94.33 and
 #: 93.77 % force accuracy (docs/methods.md).
 KNOT_SPACING_S = 0.15
+#: Step (s) of the grid on which :func:`spline_track` also evaluates its curve for the peak. On the
+#: 0.05-s output grid the calibrated peak read 7.43 % off the truth on the tuning family's 505-test
+#: cohort at 8 Hz (correlation 0.862), on this grid 6.99 % (0.888); at 30 Hz 7.05 % (0.894) against
+#: 6.85 % (0.904) (docs/methods.md). The output grid stays: the force series, and its accuracy, do not change.
+PEAK_STEP_S = 0.01
 
 
 def spline_track(
@@ -126,6 +137,7 @@ def spline_track(
     *,
     window: tuple[float, float],
     step_s: float = 0.05,
+    peak_step_s: float = PEAK_STEP_S,
     knot_spacing_s: float = KNOT_SPACING_S,
     penalty_order: int = 3,
     robust_rounds: int = 2,
@@ -157,6 +169,8 @@ def spline_track(
         Output interval (camera clock).
     step_s : float
         Output grid step.
+    peak_step_s : float
+        Step of the ``fine`` twin's grid, on which the peak is read.
     robust_rounds : int
         Tukey reweighting rounds after the last GCV fit of each track.
     adaptive_rounds : int
@@ -170,7 +184,8 @@ def spline_track(
     Track
         ``displacement_m`` and ``smoothed_m`` are both the spline (it is the estimate);
         ``standard_error_m`` its typical standard error; ``acceleration_mps2`` the spline's
-        second derivative after :func:`_edge_shrinkage`; ``uniform`` the same under one penalty.
+        second derivative after :func:`_edge_shrinkage`; ``uniform`` the same under one penalty;
+        each has its ``fine`` twin on the grid of ``peak_step_s``.
     """
     ok = np.isfinite(position) & (information > 0)
     t, y = times[ok], position[ok]
@@ -191,8 +206,13 @@ def spline_track(
     if zero_at is not None:
         starting = t[(t >= zero_at) & (t <= zero_at + 0.5)]
         zero_times = starting if starting.size else t[:1]
-    curvature = _curvature_design(knots, grid)
-    uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size, curvature)
+    on_grids = [(on, _curvature_design(knots, on)) for on in (grid, uniform_grid(window[0], window[1], peak_step_s))]
+
+    def evaluated(fit: PSplineFit) -> Track:
+        coarse, fine = (_track(knots, fit, on, zero_times, y.size, curvature) for on, curvature in on_grids)
+        return replace(coarse, fine=fine)
+
+    uniform = evaluated(reweighted(basis, y, w, penalty, fit, robust_rounds))
     if not adaptive_rounds:
         return uniform
     width = max(1, round(ADAPTIVE_WINDOW_S / knot_spacing_s))
@@ -200,7 +220,7 @@ def spline_track(
         weights = local_penalty_weights(fit, difference, width=width)
         penalty = difference.T @ (weights[:, None] * difference)
         fit = gcv_fit(basis, y, w, penalty)
-    adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), grid, zero_times, y.size, curvature)
+    adaptive = evaluated(reweighted(basis, y, w, penalty, fit, robust_rounds))
     return replace(adaptive, uniform=uniform)
 
 

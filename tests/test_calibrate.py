@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from estimation.predictive import leave_one_group_out, prediction_interval, weig
 from estimation.smoothing import Track
 
 MACHINE = Machine()
+MASSES = {"patient_mass_kg": 70.0, "weight_mass_kg": 30.0}
 
 
 def _push_track(period: float, phase: float, *, delay: float = 0.0, lag: float = 0.0, step: float = 0.05) -> Track:
@@ -133,9 +135,13 @@ def _modelled_peak(sample: Instrumented, machine: Machine) -> float:
     """The calibrated peak of ``sample`` under ``machine``, as the result document computes it."""
     track = sample.track.corrected(lag_s=machine.track_lag_s, lead_s=machine.track_lead_s, gain=machine.track_gain)
     masses = {"patient_mass_kg": sample.patient_mass_kg, "weight_mass_kg": sample.weight_mass_kg}
-    force = machine_force(track.acceleration_mps2, track.velocity_mps, machine=machine, **masses)
     rest = force_at_rest(machine, **masses)
-    return float(rest + peak_features(track, force, rest) @ np.asarray(machine.peak_model))
+    features = peak_features(track, rest, force_of=partial(_force_of, machine=machine, **masses))
+    return float(rest + features @ np.asarray(machine.peak_model))
+
+
+def _force_of(track: Track, **model) -> np.ndarray:
+    return machine_force(track.acceleration_mps2, track.velocity_mps, **model)
 
 
 def test_the_peak_model_reproduces_the_plates_peaks_of_a_patient_it_never_saw() -> None:
@@ -170,25 +176,24 @@ class TestPeakFeatures:
         sharp = replace(
             _push_track(2.0, 0.3), uniform=replace(steady, acceleration_mps2=0.5 * steady.acceleration_mps2)
         )
-        force = machine_force(sharp.acceleration_mps2, sharp.velocity_mps, machine=MACHINE, patient_mass_kg=70.0,
-                              weight_mass_kg=30.0)  # fmt: skip
-        uniform_force = machine_force(sharp.uniform.acceleration_mps2, sharp.uniform.velocity_mps, machine=MACHINE,
-                                      patient_mass_kg=70.0, weight_mass_kg=30.0)  # fmt: skip
         rest = force_at_rest(MACHINE, 70.0, 30.0)
-        features = peak_features(sharp, force, rest, uniform_force_n=uniform_force)
-        alone = peak_features(steady, force, rest)
+        force_of = partial(_force_of, machine=MACHINE, **MASSES)
+        features = peak_features(sharp, rest, force_of=force_of)
+        alone = peak_features(steady, rest, force_of=force_of)
         assert features.shape == (7,)
         assert_allclose(features[:5], alone[:5], rtol=0, atol=0)  # the track's own five
         assert_allclose(alone[5:], alone[1:3], rtol=0, atol=0)  # no twin: the track is its own
         inside = (sharp.time_s >= 0.4) & (sharp.time_s <= sharp.time_s[-1] - 0.4)
         rising = inside & (sharp.uniform.velocity_mps >= 0)
-        assert features[5] == pytest.approx(np.max(uniform_force[rising]) - rest, rel=1e-12)
+        assert features[5] == pytest.approx(np.max(force_of(sharp.uniform)[rising]) - rest, rel=1e-12)
         assert features[5] < features[1]  # half the acceleration, a lower dynamic peak
 
-    def test_a_track_with_a_twin_needs_the_twins_force(self) -> None:
-        track = replace(_push_track(2.0, 0.3), uniform=_push_track(2.0, 0.3))
-        with pytest.raises(ValueError, match="uniform_force_n"):
-            peak_features(track, np.ones(track.time_s.size), 0.0)
+    def test_they_read_the_peak_on_the_fine_twin(self) -> None:
+        coarse, fine = _push_track(2.0, 0.3, step=0.05), _push_track(2.0, 0.3, step=0.001)
+        rest, force_of = force_at_rest(MACHINE, 70.0, 30.0), partial(_force_of, machine=MACHINE, **MASSES)
+        read = peak_features(replace(coarse, fine=fine), rest, force_of=force_of)
+        assert_allclose(read, peak_features(fine, rest, force_of=force_of), rtol=0, atol=0)
+        assert read[1] > peak_features(coarse, rest, force_of=force_of)[1]  # it peaks between the 50-ms points
 
 
 def _scattered_cohort(seed: int, *, sigma: float) -> tuple[list[Instrumented], dict[str, Machine]]:

@@ -157,6 +157,23 @@ def test_a_correction_moves_the_uniform_twin_alike() -> None:
     assert not np.allclose(moved.uniform.velocity_mps, track.uniform.velocity_mps)
 
 
+def test_the_fine_twin_is_the_same_curve_on_a_finer_grid() -> None:
+    times, position, _, _ = _slam_and_pause(2)
+    track = spline_track(times, position, np.ones_like(times), window=(0.0, float(times[-1])), zero_at=0.0)
+    for twin in (track, track.uniform):
+        fine = twin.fine
+        assert np.diff(fine.time_s).max() == pytest.approx(0.01, abs=1e-9)
+        at = np.searchsorted(fine.time_s, twin.time_s - 1e-9)
+        # One spline read at the same instants: equal to rounding, but for the ends' shrinkage, which reads
+        # its variance's median and mean on its own grid: the acceleration within 1 % of its spread.
+        assert_allclose(fine.smoothed_m[at], twin.smoothed_m, rtol=0, atol=1e-12)
+        assert_allclose(fine.velocity_mps[at], twin.velocity_mps, rtol=0, atol=1e-12)
+        apart = np.abs(fine.acceleration_mps2[at] - twin.acceleration_mps2)
+        assert apart.max() < 0.01 * np.std(twin.acceleration_mps2)
+    moved = track.corrected(lag_s=0.03, gain=1.1)
+    assert_allclose(moved.fine.smoothed_m, track.fine.corrected(lag_s=0.03, gain=1.1).smoothed_m, rtol=0, atol=0)
+
+
 def test_a_recording_whose_first_second_was_dropped_is_zeroed_where_its_frames_are() -> None:
     # Regression: a held-out trial kept one frame at rest, lost the next 1.5 s of frames and
     # resumed mid-push. The zero was the spline's mean over the first half second, inside the gap,
