@@ -126,7 +126,8 @@ KNOT_SPACING_S = 0.15
 #: Step (s) of the grid on which :func:`spline_track` also evaluates its curve for the peak. On the
 #: 0.05-s output grid the calibrated peak read 7.43 % off the truth on the tuning family's 505-test
 #: cohort at 8 Hz (correlation 0.862), on this grid 6.99 % (0.888); at 30 Hz 7.05 % (0.894) against
-#: 6.85 % (0.904) (docs/methods.md). The output grid stays: the force series, and its accuracy, do not change.
+#: 6.85 % (0.905); held out, 8.7 % both at 8 Hz and 8.4 against 8.6 % at 30 Hz (docs/methods.md).
+#: The output grid stays: the force series do not change.
 PEAK_STEP_S = 0.01
 
 
