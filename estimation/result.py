@@ -72,13 +72,13 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
         if data.trial.align_clocks:
             offset = estimate_clock_offset(grid, kin.track.displacement_m, enc_t, enc_x)
         displacement = sample_at(enc_t, enc_x, grid, offset_s=offset)
-        in_window = (enc_t >= grid[0] + offset) & (enc_t <= grid[-1] + offset)
+        in_window = (enc_t >= window[0] + offset) & (enc_t <= window[1] + offset)
         reps = count_repetitions(enc_x[in_window]) if in_window.sum() >= 2 else None
         displacement_range = sensor_range(enc_t, enc_x, window, offset_s=offset)
     if data.force_plate is not None:
         fp_t, fp_f = data.force_plate
         force = sample_at(fp_t, fp_f, grid, offset_s=offset)
-        inside = (fp_t >= grid[0] + offset) & (fp_t <= grid[-1] + offset)
+        inside = (fp_t >= window[0] + offset) & (fp_t <= window[1] + offset)
         peak = float(np.max(fp_f[inside])) if inside.any() else None
         force_range = sensor_range(fp_t, fp_f, window, offset_s=offset)
     return Measured(offset, displacement, force, peak, reps, displacement_range, force_range)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -60,3 +62,21 @@ def test_a_result_divides_its_errors_by_the_sensors_own_ranges(trial_bundle: Pat
     # The same two numbers divided: equal to float rounding.
     assert_allclose(accuracy["force_nrmse"], accuracy["force_rmse_n"] / np.ptp(fp_f[inside]), rtol=1e-12)
     assert accuracy["force_nrmse"] > 0.0
+
+
+def test_regression_the_plates_peak_was_read_over_the_estimates_grid(small_cohort: Path, tmp_path: Path) -> None:
+    # It was read over the estimate's grid, which for `paper` (the camera's mean rate) ends up to a
+    # frame before the window does: a plate's peak in that last stretch was the `paper` result's to miss.
+    truth = json.loads((small_cohort / "ground_truth.json").read_text())["trials"]
+    for rel in (rel for rel, t in truth.items() if t["clock_offset_s"] == 0.0):
+        end = trial_window(load_bundle(small_cohort / rel))[1]
+        grid_end = run_trial(small_cohort / rel, method="paper")["force"]["time_s"][-1]
+        if end - grid_end > 0.02:  # four plate samples at 192 Hz
+            break
+    assert end - grid_end > 0.02, "no trial of the cohort has a `paper` grid that ends short of its window"
+    bundle = shutil.copytree(small_cohort / rel, tmp_path / "t")
+    plate = np.loadtxt(bundle / "force_plate.csv", delimiter=",", skiprows=1)
+    plate[(plate[:, 0] > grid_end) & (plate[:, 0] <= end), 1] = 5000.0  # above any push
+    np.savetxt(bundle / "force_plate.csv", plate, delimiter=",", header="time_s,force_n", comments="", fmt="%.4f")
+    for method in ("paper", "default"):
+        assert run_trial(bundle, method=method)["peak_force_n"]["measured"] == 5000.0
