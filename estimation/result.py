@@ -20,7 +20,16 @@ from .machine import Machine
 from .methods import get_method
 from .rail_depth import depth_gain
 from .repetitions import count_repetitions, repetition_table
-from .scoring import count_error, encoder_displacement, estimate_clock_offset, nrmse, rmse, sample_at, sensor_range
+from .scoring import (
+    count_error,
+    encoder_displacement,
+    estimate_clock_offset,
+    in_window,
+    nrmse,
+    rmse,
+    sample_at,
+    sensor_range,
+)
 from .smoothing import Track
 
 RESULT_FORMAT = "aclpress-result/1"
@@ -72,13 +81,13 @@ def measure(kin: Kinematics, data: TrialData) -> Measured | None:
         if data.trial.align_clocks:
             offset = estimate_clock_offset(grid, kin.track.displacement_m, enc_t, enc_x)
         displacement = sample_at(enc_t, enc_x, grid, offset_s=offset)
-        in_window = (enc_t >= window[0] + offset) & (enc_t <= window[1] + offset)
-        reps = count_repetitions(enc_x[in_window]) if in_window.sum() >= 2 else None
+        inside = in_window(enc_t, window, offset_s=offset)
+        reps = count_repetitions(enc_x[inside]) if inside.sum() >= 2 else None
         displacement_range = sensor_range(enc_t, enc_x, window, offset_s=offset)
     if data.force_plate is not None:
         fp_t, fp_f = data.force_plate
         force = sample_at(fp_t, fp_f, grid, offset_s=offset)
-        inside = (fp_t >= window[0] + offset) & (fp_t <= window[1] + offset)
+        inside = in_window(fp_t, window, offset_s=offset)
         peak = float(np.max(fp_f[inside])) if inside.any() else None
         force_range = sensor_range(fp_t, fp_f, window, offset_s=offset)
     return Measured(offset, displacement, force, peak, reps, displacement_range, force_range)
@@ -126,8 +135,9 @@ def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: M
         return estimate_force(replace(kin, track=track), data, machine=machine)
 
     if machine.peak_model is None:
-        reading = kin.track.fine if kin.track.fine is not None else kin.track
-        return {"estimated": interior_peak(reading.time_s, force_of(reading), get_method(kin.method).peak_edge_s)}
+        fine = kin.track.fine
+        time_s, read = (kin.track.time_s, force) if fine is None else (fine.time_s, force_of(fine))
+        return {"estimated": interior_peak(time_s, read, get_method(kin.method).peak_edge_s)}
     rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
     features = peak_features(kin.track, rest, force_of=force_of)
     # A fit stored before the uniform track's peaks joined the model (December 2026) has five

@@ -63,9 +63,15 @@ def sensor_range(
     sensor_time: np.ndarray, values: np.ndarray, window: tuple[float, float], *, offset_s: float = 0.0
 ) -> float | None:
     """Max - min of a sensor's own finite samples inside ``window`` (camera clock); ``None`` if it has none there."""
-    sensor_time, values = np.asarray(sensor_time), np.asarray(values)
-    inside = (sensor_time >= window[0] + offset_s) & (sensor_time <= window[1] + offset_s) & np.isfinite(values)
+    values = np.asarray(values)
+    inside = in_window(sensor_time, window, offset_s=offset_s) & np.isfinite(values)
     return float(np.ptp(values[inside])) if inside.any() else None
+
+
+def in_window(sensor_time: np.ndarray, window: tuple[float, float], *, offset_s: float = 0.0) -> np.ndarray:
+    """Which of a sensor's samples fall inside ``window`` (camera clock; ``offset_s`` is sensor minus camera)."""
+    sensor_time = np.asarray(sensor_time)
+    return (sensor_time >= window[0] + offset_s) & (sensor_time <= window[1] + offset_s)
 
 
 def count_error(estimated: float | None, measured: float | None) -> float | None:

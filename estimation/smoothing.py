@@ -207,13 +207,9 @@ def spline_track(
     if zero_at is not None:
         starting = t[(t >= zero_at) & (t <= zero_at + 0.5)]
         zero_times = starting if starting.size else t[:1]
-    on_grids = [(on, _curvature_design(knots, on)) for on in (grid, uniform_grid(window[0], window[1], peak_step_s))]
-
-    def evaluated(fit: PSplineFit) -> Track:
-        coarse, fine = (_track(knots, fit, on, zero_times, y.size, curvature) for on, curvature in on_grids)
-        return replace(coarse, fine=fine)
-
-    uniform = evaluated(reweighted(basis, y, w, penalty, fit, robust_rounds))
+    fine = uniform_grid(window[0], window[1], peak_step_s)
+    grids = ((grid, _curvature_design(knots, grid)), (fine, _curvature_design(knots, fine)))
+    uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), zero_times, y.size, grids)
     if not adaptive_rounds:
         return uniform
     width = max(1, round(ADAPTIVE_WINDOW_S / knot_spacing_s))
@@ -221,7 +217,7 @@ def spline_track(
         weights = local_penalty_weights(fit, difference, width=width)
         penalty = difference.T @ (weights[:, None] * difference)
         fit = gcv_fit(basis, y, w, penalty)
-    adaptive = evaluated(reweighted(basis, y, w, penalty, fit, robust_rounds))
+    adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), zero_times, y.size, grids)
     return replace(adaptive, uniform=uniform)
 
 
@@ -238,22 +234,32 @@ def _curvature_design(knots: np.ndarray, grid: np.ndarray) -> csr_array:
 
 
 def _track(
-    knots: np.ndarray, fit: PSplineFit, grid: np.ndarray, zero_times: np.ndarray | None, frames: int, second: csr_array
+    knots: np.ndarray,
+    fit: PSplineFit,
+    zero_times: np.ndarray | None,
+    frames: int,
+    grids: tuple[tuple[np.ndarray, csr_array], tuple[np.ndarray, csr_array]],
 ) -> Track:
-    """The fit on the output grid: position from its zero, derivatives, the ends' acceleration shrunk.
+    """The fit on the output grid and its ``fine`` twin: position from its zero, derivatives, the ends shrunk.
 
-    ``second`` is :func:`_curvature_design` of the knots at the grid.
+    ``grids`` holds the output grid and the fine twin's, each beside :func:`_curvature_design` of the
+    knots there.
     """
     spline = BSpline(knots, fit.coefficients, 3, extrapolate=True)
     zero = float(np.mean(spline(zero_times))) if zero_times is not None else 0.0
-    value = spline(grid) - zero
     error = float(fit.scale * np.sqrt(fit.dof / frames))
     # The acceleration's posterior variance: the coefficients' covariance scale^2 (B^T W B + lam P)^-1
     # (Wahba 1983) read through each basis function's second derivative at the grid.
     covariance = cho_solve(fit.factor, np.eye(fit.coefficients.size))
-    variance = fit.scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
-    acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
-    return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
+
+    def on(grid: np.ndarray, second: csr_array) -> Track:
+        value = spline(grid) - zero
+        variance = fit.scale**2 * np.asarray(second.multiply(second @ covariance).sum(axis=1)).ravel()
+        acceleration = _edge_shrinkage(spline.derivative(2)(grid), variance)
+        return Track(grid, value, value, spline.derivative(1)(grid), acceleration, error)
+
+    (grid, second), (fine_grid, fine_second) = grids
+    return replace(on(grid, second), fine=on(fine_grid, fine_second))
 
 
 def _edge_shrinkage(acceleration: np.ndarray, variance: np.ndarray) -> np.ndarray:
