@@ -19,16 +19,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.stats import rayleigh
 
 from .geometry import project_points
 from .io.calibration import Camera
 from .rail_orientation import points_backwards, stereo_points
-from .robust import tukey_weights
-
-#: Median of a 2-D residual's length in units of its per-axis sigma (a Rayleigh distribution's
-#: median, ``sqrt(2 ln 2)``): the robust scale of pixel residual norms.
-RAYLEIGH_MEDIAN = float(rayleigh.median())
+from .robust import RAYLEIGH_MEDIAN, tukey_weights
 
 
 def plane_displacement(points: np.ndarray) -> np.ndarray:

@@ -24,6 +24,11 @@ is a second reading of the same shared motion with its own noise: :func:`still_r
 it in with the working foot, which about halves the reference's own noise and so raises the share
 :func:`shared_part` can take out. A patient may shift that foot once or twice, so it joins only
 with its detail within a second of the working foot's, as the shoulders join the hips'.
+
+A side view shows both legs in profile, and pose detectors swap their left and right now and then:
+for a fraction of a second the working foot's ankle is placed on the other foot, which the seat
+carries. A still foot only sways, so :func:`without_jumps` misses each candidate's frames that lie
+far from its running median before anything is read off it.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from scipy.ndimage import median_filter
 
 from .displacement import first_principal_axis
 from .followers import FOLLOWER_WINDOW_S, detail_on
+from .robust import without_jumps
 
 #: Width of the running median (s). Chosen on the tuning family's 505-test cohort at 8 Hz among
 #: 0.5, 1, 2 and 4 s (docs/methods.md): shared motion slower than this is followed, a single
@@ -94,8 +100,9 @@ def still_joint_motion(
 class StillReference:
     """What :func:`still_reference` found: the reference, its slow motion and which candidates it holds."""
 
-    #: ``(n_views, n, 2)``: the one kept candidate's pixels as given, or the kept candidates' mean
-    #: deviation (``nan`` where none saw the frame).
+    #: ``(n_views, n, 2)``: the one kept candidate's pixels less its jumps
+    #: (:func:`~estimation.robust.without_jumps`), or the kept candidates' mean deviation (``nan``
+    #: where none saw the frame).
     pixels: np.ndarray
     #: ``(n_views, n, 2)``: its slow motion, :func:`still_joint_motion` of ``pixels``.
     motion: np.ndarray
@@ -106,7 +113,8 @@ class StillReference:
 def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np.ndarray) -> StillReference | None:
     """One still reference, per view, from the candidate joints that stand still.
 
-    Each candidate is kept where :func:`still_joint_motion` reads a motion off it: seen in enough
+    Each candidate's frames that jump away from it are missed first (:func:`~estimation.robust.without_jumps`). Each
+    candidate is kept where :func:`still_joint_motion` reads a motion off it: seen in enough
     frames by every view, and not moving with the tracked joint (a resting foot that the seat
     carries moves with the hips, and is left out). Each kept candidate after the first is taken as
     its deviation from its median position less the running median, over
@@ -131,6 +139,7 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
         ``None`` where no candidate stands still, or where their mean's motion is refused as a
         single candidate's would be.
     """
+    candidates = [without_jumps(times, joint) for joint in candidates]
     motions = [still_joint_motion(times, joint, tracked) for joint in candidates]
     indices = tuple(k for k, motion in enumerate(motions) if motion is not None)
     if len(indices) <= 1:

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from estimation import estimate_kinematics, load_bundle
+from estimation import estimate_kinematics, load_bundle, still_reference
 from estimation.methods import default
-from estimation.still_reference import fast_motion, shared_part, still_joint_motion
+from estimation.still_reference import fast_motion, shared_part, still_joint_motion, without_jumps
 from estimation.tools.truth import Truth
 from synth import CohortSpec, generate_cohort
 
@@ -58,6 +58,39 @@ def test_a_foot_seen_in_too_few_frames_gives_no_reference() -> None:
 def test_it_refuses_arrays_of_different_shapes() -> None:
     with pytest.raises(ValueError, match=r"must both be \(n_views, 280, 2\)"):
         still_joint_motion(TIMES, np.zeros((2, TIMES.size, 2)), np.zeros((1, TIMES.size, 2)))
+
+
+def test_it_misses_the_frames_where_a_detector_swapped_the_feet() -> None:
+    rng = np.random.default_rng(3)
+    foot = np.array([820.0, 610.0]) + _sway(TIMES) + rng.normal(0.0, 2.0, (TIMES.size, 2))
+    observed = foot.copy()
+    # The ankle placed on the other foot, 94 px away, for 0.75 s: once mid-trial, once at the start.
+    swapped = ((TIMES >= 12.0) & (TIMES < 12.75)) | (TIMES < 0.75)
+    observed[swapped] += [-30.0, 89.0]
+    kept = without_jumps(TIMES, observed[None])[0]
+    assert np.all(np.isnan(kept[swapped]))
+    # 2 px of jitter: the cut-off is 5 sigmas, about 10 px. The sway lags a 3-s running median by
+    # under 1 px (6 px x (1 - cos 30 deg) at its turning points), and a Gaussian frame lies past
+    # 5 sigmas once in 270,000: every other frame is kept as it was.
+    assert_array_equal(kept[~swapped], observed[~swapped])
+
+
+def test_a_foot_moved_once_is_followed_not_missed() -> None:
+    rng = np.random.default_rng(4)
+    foot = np.array([820.0, 610.0]) + rng.normal(0.0, 2.0, (TIMES.size, 2))
+    foot[TIMES >= 17.0] += [25.0, -10.0]
+    kept = without_jumps(TIMES, foot[None])[0]
+    # The running median switches sides at the step itself; the frames just beside it are measured
+    # from a median of the few on their own side of the window's middle: one frame of slack.
+    assert np.sum(np.isnan(kept[:, 0])) <= 1
+
+
+def test_a_foot_seen_without_noise_keeps_its_sway() -> None:
+    foot = np.array([820.0, 610.0]) + _sway(TIMES)
+    # Its robust sigma would be a fraction of a pixel. Near the ends the running median is
+    # one-sided and lags the sway by up to 3 px (4.2 px/s for 0.75 s); the sigma's floor of 1 px
+    # keeps that inside the cut-off of 5 px.
+    assert_array_equal(without_jumps(TIMES, foot[None])[0], foot)
 
 
 def _jittered_view(rng: np.random.Generator, n: int, shared_px: float, own_px: float) -> tuple[np.ndarray, ...]:
@@ -211,3 +244,38 @@ def test_a_view_that_jitters_as_a_whole_costs_the_acceleration_less(tmp_path: Pa
     # trials. The bounds leave half the gain and four trials of slack for other platforms' round-off.
     assert np.mean(corrected) < 0.95 * np.mean(slow_only)
     assert np.sum(np.array(corrected) < np.array(slow_only)) >= 8
+
+
+def _feet_swapped(bundle: Path, out: Path, leg: str) -> Path:
+    """A copy of ``bundle`` whose two ankles swap labels in both views for 0.75 s of every 10 s."""
+    shutil.copytree(bundle, out)
+    path = out / "keypoints.csv"
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    other = "right" if leg == "left" else "left"
+    names = {f"ankle_{leg}": f"ankle_{other}", f"ankle_{other}": f"ankle_{leg}"}
+    for row in rows:
+        if (float(row["time_s"]) + 5.0) % 10.0 < 0.75:
+            row["joint"] = names.get(row["joint"], row["joint"])
+    with path.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return out
+
+
+def test_a_detector_that_swaps_the_feet_costs_the_track_little(tmp_path: Path, monkeypatch) -> None:
+    generate_cohort(tmp_path / "cohort", seed=5, spec=CohortSpec.small(), family="held_out")
+    truth = Truth.read(tmp_path / "cohort")
+    bundles = sorted((tmp_path / "cohort").glob("P01/week0*/*"))[:12]
+    relative = [str(b.relative_to(tmp_path / "cohort")) for b in bundles]
+    clean = [_error_against_truth(b, truth, r)[0] for b, r in zip(bundles, relative, strict=True)]
+    swapped = [_feet_swapped(b, tmp_path / f"swapped{k}", load_bundle(b).trial.leg) for k, b in enumerate(bundles)]
+    gated = [_error_against_truth(b, truth, r)[0] for b, r in zip(swapped, relative, strict=True)]
+    monkeypatch.setattr(still_reference, "without_jumps", lambda times, still: np.array(still, dtype=float))
+    ungated = [_error_against_truth(b, truth, r)[0] for b, r in zip(swapped, relative, strict=True)]
+    # Measured over these 12 camera-only tracks: 10.65 % of the travel clean, 10.63 % with the
+    # feet swapped, 12.07 % with the swapped frames left in the still reference (better in 11 of
+    # 12). The bounds leave half the gap and a tenth of a point for other platforms' round-off.
+    assert np.mean(gated) < np.mean(clean) + 0.001
+    assert np.mean(gated) < np.mean(ungated) - 0.007
