@@ -27,8 +27,8 @@ with its detail within a second of the working foot's, as the shoulders join the
 
 A side view shows both legs in profile, and pose detectors swap their left and right now and then:
 for a fraction of a second the working foot's ankle is placed on the other foot, which the seat
-carries. A still foot only sways, so :func:`without_jumps` misses each candidate's frames that lie
-far from its running median before anything is read off it.
+carries. A still foot only sways, so :func:`~estimation.robust.without_jumps` misses each
+candidate's frames that lie far from its running median before anything is read off it.
 """
 
 from __future__ import annotations
@@ -113,10 +113,11 @@ class StillReference:
 def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np.ndarray) -> StillReference | None:
     """One still reference, per view, from the candidate joints that stand still.
 
-    Each candidate's frames that jump away from it are missed first (:func:`~estimation.robust.without_jumps`). Each
-    candidate is kept where :func:`still_joint_motion` reads a motion off it: seen in enough
-    frames by every view, and not moving with the tracked joint (a resting foot that the seat
-    carries moves with the hips, and is left out). Each kept candidate after the first is taken as
+    Each candidate's frames that jump away from it are missed first
+    (:func:`~estimation.robust.without_jumps`). Each candidate is kept where
+    :func:`still_joint_motion` reads a motion off it: seen in enough frames by every view, and not
+    moving with the tracked joint (a resting foot that the seat carries moves with the hips, and is
+    left out). Each kept candidate after the first is taken as
     its deviation from its median position less the running median, over
     :data:`~estimation.followers.FOLLOWER_WINDOW_S`, of its difference from the first's: a foot
     moved once steps away and stays, and the running median follows the step. The deviations are

@@ -13,7 +13,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from estimation import estimate_kinematics, load_bundle, still_reference
 from estimation.methods import default
-from estimation.still_reference import fast_motion, shared_part, still_joint_motion, without_jumps
+from estimation.robust import without_jumps
+from estimation.still_reference import fast_motion, shared_part, still_joint_motion
 from estimation.tools.truth import Truth
 from synth import CohortSpec, generate_cohort
 
