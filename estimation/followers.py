@@ -13,6 +13,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from .displacement import RailFit
+from .robust import median_window_frames
 
 #: A keypoint that rides the sled moves about as far as the hips do: they move 0.8-1.0 times the
 #: sled's travel (soft tissue), so a follower's travel may be 0.8 to 1.25 times theirs.
@@ -131,5 +132,4 @@ def detail_on(own: np.ndarray, reference: np.ndarray, times: np.ndarray, *, wind
     seen = np.isfinite(difference)
     frames = np.arange(difference.size)
     filled = np.interp(frames, frames[seen], difference[seen])
-    width = max(round(window_s / float(np.median(np.diff(times)))), 1) | 1
-    return own - median_filter(filled, size=width, mode="nearest")
+    return own - median_filter(filled, size=median_window_frames(times, window_s), mode="nearest")

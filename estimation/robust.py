@@ -38,6 +38,11 @@ def tukey_weights(standardised: np.ndarray) -> np.ndarray:
     return np.where(np.abs(u) < 1.0, (1.0 - u * u) ** 2, 0.0)
 
 
+def median_window_frames(times: np.ndarray, window_s: float) -> int:
+    """The odd number of frames (at least 1) a running median over ``window_s`` spans at the median frame step."""
+    return max(round(window_s / float(np.median(np.diff(times)))), 1) | 1
+
+
 def without_jumps(times: np.ndarray, still: np.ndarray, *, window_s: float = JUMP_WINDOW_S) -> np.ndarray:
     """A still joint's pixels with the frames that jump away from it missed (``nan``), per view.
 
@@ -63,8 +68,9 @@ def without_jumps(times: np.ndarray, still: np.ndarray, *, window_s: float = JUM
         left as it is.
     """
     out = np.array(still, dtype=float)
-    step = float(np.median(np.diff(times))) if times.size > 1 else 1.0
-    half = max(round(window_s / step), 1) // 2
+    if times.size < 3:
+        return out
+    half = median_window_frames(times, window_s) // 2
     for view in out:
         seen = np.all(np.isfinite(view), axis=1)
         if seen.sum() < 3:

@@ -40,7 +40,7 @@ from scipy.ndimage import median_filter
 
 from .displacement import first_principal_axis
 from .followers import FOLLOWER_WINDOW_S, detail_on
-from .robust import without_jumps
+from .robust import median_window_frames, without_jumps
 
 #: Width of the running median (s). Chosen on the tuning family's 505-test cohort at 8 Hz among
 #: 0.5, 1, 2 and 4 s (docs/methods.md): shared motion slower than this is followed, a single
@@ -83,7 +83,7 @@ def still_joint_motion(
         raise ValueError(f"still {still.shape} and tracked {tracked.shape} must both be (n_views, {times.size}, 2)")
     if times.size < 2:
         return None
-    width = max(round(window_s / float(np.median(np.diff(times)))), 1) | 1
+    width = median_window_frames(times, window_s)
     motion = np.zeros(still.shape)
     for view, (foot, joint) in enumerate(zip(still, tracked, strict=True)):
         deviation, seen = _deviation(foot)
@@ -117,12 +117,11 @@ def still_reference(times: np.ndarray, candidates: list[np.ndarray], tracked: np
     (:func:`~estimation.robust.without_jumps`). Each candidate is kept where
     :func:`still_joint_motion` reads a motion off it: seen in enough frames by every view, and not
     moving with the tracked joint (a resting foot that the seat carries moves with the hips, and is
-    left out). Each kept candidate after the first is taken as
-    its deviation from its median position less the running median, over
-    :data:`~estimation.followers.FOLLOWER_WINDOW_S`, of its difference from the first's: a foot
-    moved once steps away and stays, and the running median follows the step. The deviations are
-    averaged frame by frame over the candidates that saw the frame: each holds the view's shared
-    motion, and their own noise averages down.
+    left out). Each kept candidate after the first is taken as its deviation from its median
+    position less the running median, over :data:`~estimation.followers.FOLLOWER_WINDOW_S`, of its
+    difference from the first's: a foot moved once steps away and stays, and the running median
+    follows the step. The deviations are averaged frame by frame over the candidates that saw the
+    frame: each holds the view's shared motion, and their own noise averages down.
 
     Parameters
     ----------
