@@ -37,6 +37,8 @@ class TrackEstimate:
     rail_depth: RailDepth | None = None
     #: The still joints the shared motion was read off, where it was taken out.
     still_joints: tuple[str, ...] = ()
+    #: Frames of a view whose left and right labels were swapped back (:mod:`estimation.side_swaps`).
+    mirrored_frames: int = 0
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,7 @@ class Kinematics:
     geometry: dict[str, Any] | None = None
     shared_motion_px: float | None = None
     shared_motion_joints: tuple[str, ...] = ()
+    mirrored_frames: int = 0
     rail_depth: RailDepth | None = None
     #: Stretches of the window (s) longer than :data:`MIN_GAP_S` without a frame in the track.
     frame_gaps_s: tuple[tuple[float, float], ...] = ()

@@ -49,6 +49,7 @@ def estimate_kinematics(data: TrialData, *, method: str = "default") -> Kinemati
         geometry=estimate.geometry,
         shared_motion_px=estimate.shared_motion_px,
         shared_motion_joints=estimate.still_joints,
+        mirrored_frames=estimate.mirrored_frames,
         rail_depth=estimate.rail_depth,
         frame_gaps_s=frame_gaps(times, estimate.used, window),
     )

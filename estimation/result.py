@@ -108,6 +108,8 @@ def _quality(kin: Kinematics, data: TrialData, depth_scale: float) -> dict[str, 
     if kin.shared_motion_px is not None:
         quality["shared_image_motion_px"] = kin.shared_motion_px
         quality["shared_image_motion_joints"] = list(kin.shared_motion_joints)
+    if kin.mirrored_frames:
+        quality["mirrored_frames"] = kin.mirrored_frames
     if kin.rail_depth is not None:
         quality["rail_depth_m"] = round(kin.rail_depth.depth_m, 3)
         quality["rail_depth_se_m"] = round(kin.rail_depth.standard_error_m, 3)

@@ -70,18 +70,32 @@ def without_jumps(times: np.ndarray, still: np.ndarray, *, window_s: float = JUM
     out = np.array(still, dtype=float)
     if times.size < 3:
         return out
-    half = median_window_frames(times, window_s) // 2
     for view in out:
         seen = np.all(np.isfinite(view), axis=1)
         if seen.sum() < 3:
             continue
-        # The median of the frames seen within half a window, fewer near the ends: padding there
-        # would repeat the first frame, and a swap at the start would then be its own median.
-        padded = np.pad(np.where(seen[:, None], view, np.nan), ((half, half), (0, 0)), constant_values=np.nan)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a stretch of a window with no frame seen
-            centre = np.nanmedian(sliding_window_view(padded, 2 * half + 1, axis=0), axis=-1)
-        distance = np.linalg.norm(view - centre, axis=1)
-        sigma = max(float(np.median(distance[seen])) / RAYLEIGH_MEDIAN, JUMP_MIN_SIGMA_PX)
-        view[seen & (distance > JUMP_SIGMAS * sigma)] = np.nan
+        distance = np.linalg.norm(view - running_centre(times, view, window_s=window_s), axis=1)
+        view[seen & (distance > JUMP_SIGMAS * jitter_sigma(distance[seen]))] = np.nan
     return out
+
+
+def running_centre(times: np.ndarray, points: np.ndarray, *, window_s: float = JUMP_WINDOW_S) -> np.ndarray:
+    """``(n, 2)``: at each frame, the median of ``points`` over the frames seen within ``window_s / 2``.
+
+    Fewer frames near the ends: padding there would repeat the first frame, and a swap at the
+    start would then be its own median. A frame is seen where both its coordinates are finite;
+    ``nan`` where no frame of the window was seen.
+    """
+    points = np.asarray(points, dtype=float)
+    seen = np.all(np.isfinite(points), axis=1)
+    half = median_window_frames(times, window_s) // 2
+    padded = np.pad(np.where(seen[:, None], points, np.nan), ((half, half), (0, 0)), constant_values=np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a stretch of a window with no frame seen
+        return np.nanmedian(sliding_window_view(padded, 2 * half + 1, axis=0), axis=-1)
+
+
+def jitter_sigma(distance_px: np.ndarray) -> float:
+    """Per-axis sigma (px) of a still joint from its distances to its running median, at least
+    :data:`JUMP_MIN_SIGMA_PX`: the median distance over the Rayleigh distribution's."""
+    return max(float(np.median(distance_px)) / RAYLEIGH_MEDIAN, JUMP_MIN_SIGMA_PX)

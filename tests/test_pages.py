@@ -241,3 +241,14 @@ def test_the_trial_page_says_where_the_track_has_no_frames(clinic_world, done_tr
     run.save(update_fields=["result"])
     page = _client(clinic_world["owner"]).get(f"/trials/{done_trial.pk}/").content.decode()
     assert "No usable frames from 10.0 to 11.5 s" in page
+
+
+def test_the_trial_page_says_when_left_and_right_were_swapped_back(clinic_world, done_trial) -> None:
+    owner, run = _client(clinic_world["owner"]), done_trial.current_run
+    assert "Left and right swapped back" not in owner.get(f"/trials/{done_trial.pk}/").content.decode()
+    run.result = {**run.result, "quality": {**run.result["quality"], "mirrored_frames": 7}}
+    run.save(update_fields=["result"])
+    assert (
+        "7 frames of a view where the pose detector labelled the body mirror-wise"
+        in owner.get(f"/trials/{done_trial.pk}/").content.decode()
+    )

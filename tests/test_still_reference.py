@@ -17,6 +17,7 @@ from estimation.robust import without_jumps
 from estimation.still_reference import fast_motion, shared_part, still_joint_motion
 from estimation.tools.truth import Truth
 from synth import CohortSpec, generate_cohort
+from tests.relabel import other_side, relabelled_copy, track_error
 
 TIMES = np.arange(0.0, 35.0, 0.125)
 
@@ -188,10 +189,7 @@ def _swayed(bundle: Path, out: Path, view: str) -> Path:
 def _error_against_truth(bundle: Path, truth: Truth, relative: str) -> tuple[float, float | None]:
     """RMS of the camera-only track against the true sled, as a share of the true travel; the motion taken out."""
     kinematics = estimate_kinematics(load_bundle(bundle))
-    series = truth.series(relative)
-    true = np.interp(kinematics.track.time_s, series[:, 0], series[:, 1])
-    error = float(np.sqrt(np.mean((kinematics.track.smoothed_m - true) ** 2)) / np.ptp(true))
-    return error, kinematics.shared_motion_px
+    return track_error(kinematics, truth, relative), kinematics.shared_motion_px
 
 
 def test_a_swaying_camera_costs_the_track_little(tmp_path: Path) -> None:
@@ -249,20 +247,12 @@ def test_a_view_that_jitters_as_a_whole_costs_the_acceleration_less(tmp_path: Pa
 
 def _feet_swapped(bundle: Path, out: Path, leg: str) -> Path:
     """A copy of ``bundle`` whose two ankles swap labels in both views for 0.75 s of every 10 s."""
-    shutil.copytree(bundle, out)
-    path = out / "keypoints.csv"
-    with path.open(newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    other = "right" if leg == "left" else "left"
-    names = {f"ankle_{leg}": f"ankle_{other}", f"ankle_{other}": f"ankle_{leg}"}
-    for row in rows:
-        if (float(row["time_s"]) + 5.0) % 10.0 < 0.75:
-            row["joint"] = names.get(row["joint"], row["joint"])
-    with path.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    return out
+    feet = (f"ankle_{leg}", other_side(f"ankle_{leg}"))
+
+    def label(time_s: float, joint: str) -> str:
+        return other_side(joint) if joint in feet and (time_s + 5.0) % 10.0 < 0.75 else joint
+
+    return relabelled_copy(bundle, out, label)
 
 
 def test_a_detector_that_swaps_the_feet_costs_the_track_little(tmp_path: Path, monkeypatch) -> None:

@@ -31,6 +31,7 @@ from ..machine import Machine
 from ..rail_depth import RailDepth, rail_depth
 from ..rail_orientation import still_point
 from ..repetitions import count_repetitions
+from ..side_swaps import with_sides_restored
 from ..smoothing import Track, spline_track
 from ..still_reference import fast_motion, shared_part, still_reference
 from .base import Method
@@ -67,7 +68,9 @@ class DefaultMethod(Method):
         taken out of the keypoints when the views then agree better: a lower median reprojection
         residual over every observation of the fits. For ``hip_mid``, each shoulder that follows the
         hips' track (it lies against the backrest) joins the merge with what it sees within a second.
+        Frames a detector labelled mirror-wise are swapped back first (:mod:`~estimation.side_swaps`).
         """
+        data, mirrored = with_sides_restored(data)
         joints, riders = (
             (("hip_left", "hip_right"), RIDERS) if data.trial.joint == "hip_mid" else ((data.trial.joint,), ())
         )
@@ -95,7 +98,9 @@ class DefaultMethod(Method):
         }
         depth = _rail_depth(data, fits, still)
         used = np.isfinite(position) & (information > 0)
-        return TrackEstimate(track, used, rms, geometry, removed, depth, still_joints=references)
+        return TrackEstimate(
+            track, used, rms, geometry, removed, depth, still_joints=references, mirrored_frames=mirrored
+        )
 
     @staticmethod
     def _working_foot(data: TrialData) -> tuple[np.ndarray, np.ndarray] | None:
