@@ -6,9 +6,10 @@ many cameras by triangulating both labellings and keeping the one the views agre
 (``handle_LR_swap``); two cameras 12 cm apart agree on either. The leg press gives a surer cue:
 the working foot stands still on its plate, and the other foot rests elsewhere, on the seat that
 carries it or on the floor. A frame of a view whose working ankle lies far from where that foot
-stands, while the other ankle lies right there, is mirrored, and every left-right pair of that
-frame is swapped back. A detector that misplaces only the ankle leaves the other ankle where it
-was, and the frame as it is (:func:`~estimation.robust.without_jumps` then misses it).
+stands, while the other ankle lies right there and the knees stand the other way round, is
+mirrored, and every left-right pair of that frame is swapped back. A detector that misplaces only
+the ankle, or swaps only the feet, leaves the frame as it is (:func:`~estimation.robust.without_jumps`
+then misses the foot).
 """
 
 from __future__ import annotations
@@ -38,9 +39,9 @@ def mirrored_frames(
     ankle's does not, both measured from the working ankle's running median over ``window_s``
     (:func:`~estimation.robust.running_centre`) in units of its robust sigma
     (:func:`~estimation.robust.jitter_sigma`), with the jump gate's :data:`~estimation.robust.JUMP_SIGMAS`.
-    The knees: each knee's label, interpolated over the frames the ankles leave as they are, is
-    nearer the other label's in such a frame than its own; a detector that swapped only the feet
-    leaves them where they were. Where a view saw neither knee, the ankles decide.
+    The knees: the vector from the other knee to the working one points against its course over
+    the frames the ankles leave as they are (:func:`_knees_agree`); a detector that swapped only
+    the feet leaves it as it was. Where a view saw neither knee in such a frame, the ankles decide.
 
     Parameters
     ----------
@@ -81,7 +82,7 @@ def mirrored_frames(
 
 
 def _knees_agree(times: np.ndarray, candidate: np.ndarray, working: np.ndarray, other: np.ndarray) -> np.ndarray:
-    """Where the knees' labels point the other way round than over the other frames (True where unseen).
+    """Where the knees stand the other way round than over the other frames (True where either is unseen).
 
     The vector from the other knee to the working one, interpolated over the frames left as they
     are, and the frame's own: a mirrored frame turns it round, a frame whose knees stand as they
