@@ -41,7 +41,7 @@ def mirrored_frames(
     (:func:`~estimation.robust.jitter_sigma`), with the jump gate's :data:`~estimation.robust.JUMP_SIGMAS`.
     The knees: the vector from the other knee to the working one points against its course over
     the frames the ankles leave as they are (:func:`_knees_agree`); a detector that swapped only
-    the feet leaves it as it was. Where a view saw neither knee in such a frame, the ankles decide.
+    the feet leaves it as it was. Where a knee was missed in such a frame, the ankles decide.
 
     Parameters
     ----------

@@ -52,7 +52,7 @@ def test_a_detector_that_swapped_only_the_feet_is_left_as_it_is() -> None:
     assert not mirrored_frames(TIMES, _swap(foot, rest, MIRRORED), (knee, other_knee)).any()
 
 
-def test_where_no_knee_was_seen_the_ankles_decide() -> None:
+def test_where_the_knees_were_missed_the_ankles_decide() -> None:
     foot, rest, knee, other_knee = _legs(np.random.default_rng(5))
     knee[0, MIRRORED] = other_knee[0, MIRRORED] = np.nan
     assert_array_equal(mirrored_frames(TIMES, _swap(foot, rest, MIRRORED), (knee, other_knee))[0], MIRRORED)
