@@ -18,8 +18,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from .io import TrialData
-from .io.tables import JOINT_INDEX
+from .io import JOINT_INDEX, TrialData
+from .kinematics import joint_pixels
 from .robust import JUMP_SIGMAS, JUMP_WINDOW_S, jitter_sigma, running_centre
 
 #: The joints a detector labels by side; a mirrored frame swaps each pair.
@@ -107,17 +107,15 @@ def with_sides_restored(data: TrialData) -> tuple[TrialData, int]:
     other = "right" if leg == "left" else "left"
     if data.trial.joint.startswith("ankle"):
         return data, 0
-    names = [camera.name for camera in data.cameras]
-    views = data.keypoints.views
     ankles, knees = (
-        tuple(np.stack([views[name][:, JOINT_INDEX[f"{part}_{side}"], :2] for name in names]) for side in (leg, other))
-        for part in ("ankle", "knee")
+        tuple(joint_pixels(data, f"{part}_{side}")[0] for side in (leg, other)) for part in ("ankle", "knee")
     )
     mirrored = mirrored_frames(data.keypoints.times, ankles, knees)
     if not mirrored.any():
         return data, 0
+    views = data.keypoints.views
     restored = dict(views)
-    for name, frames in zip(names, mirrored, strict=True):
+    for name, frames in zip((camera.name for camera in data.cameras), mirrored, strict=True):
         view = views[name].copy()
         for part in SIDE_PAIRS:
             left, right = JOINT_INDEX[f"{part}_left"], JOINT_INDEX[f"{part}_right"]
