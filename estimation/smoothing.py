@@ -129,6 +129,8 @@ KNOT_SPACING_S = 0.15
 #: 6.85 % (0.905); held out, 8.7 % both at 8 Hz and 8.4 against 8.6 % at 30 Hz (docs/methods.md).
 #: The output grid stays: the force series do not change.
 PEAK_STEP_S = 0.01
+#: Step (s) of :func:`spline_track`'s output grid, on which the force series is read and scored.
+OUTPUT_STEP_S = 0.05
 
 
 def spline_track(
@@ -137,7 +139,7 @@ def spline_track(
     information: np.ndarray,
     *,
     window: tuple[float, float],
-    step_s: float = 0.05,
+    step_s: float = OUTPUT_STEP_S,
     peak_step_s: float = PEAK_STEP_S,
     knot_spacing_s: float = KNOT_SPACING_S,
     penalty_order: int = 3,

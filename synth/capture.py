@@ -90,10 +90,12 @@ def machine_frame(rng: np.random.Generator, family: Family) -> tuple[np.ndarray,
     return turn @ base, hip_start
 
 
-def frame_times(rng: np.random.Generator, family: Family, camera_hz: float) -> np.ndarray:
+def frame_times(
+    rng: np.random.Generator, family: Family, camera_hz: float, duration_s: float = DURATION_S
+) -> np.ndarray:
     """Capture times of the frames that arrive (camera clock)."""
     mean = 1.0 / camera_hz
-    count = int(DURATION_S * camera_hz * 1.5) + 10
+    count = int(duration_s * camera_hz * 1.5) + 10
     if family.periodic_frames:
         # A periodic clock with jitter; the encoder drops frames in bursts (4 % of bursts, 1-4 frames).
         times = rng.uniform(0.0, 0.1) + mean * np.arange(count) + rng.normal(0, 0.08 * mean, count)
@@ -106,7 +108,7 @@ def frame_times(rng: np.random.Generator, family: Family, camera_hz: float) -> n
         intervals = rng.gamma(shape, mean / shape, size=count)
         intervals[rng.random(count) < 0.03] *= 2.0
         times = rng.uniform(0.0, 0.1) + np.cumsum(intervals)
-    return times[times < DURATION_S]
+    return times[times < duration_s]
 
 
 def lagged(t: np.ndarray, x: np.ndarray, lag_s: float) -> np.ndarray:

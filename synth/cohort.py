@@ -40,6 +40,8 @@ class CohortSpec:
     weeks: int = 12
     camera_hz: float = 8.0
     target_tests: int | None = FULL_COHORT_TESTS
+    #: Length of each recording (s): the paper's 35-s test, or longer for the long-recording benchmark.
+    duration_s: float = DURATION_S
 
     @classmethod
     def small(cls, camera_hz: float = 8.0) -> CohortSpec:
@@ -78,6 +80,7 @@ class _Setting:
     hip_start: np.ndarray
     hidden: dict[str, float]
     camera_hz: float
+    duration_s: float = DURATION_S
 
 
 def _sensors(rng: np.random.Generator, setting: _Setting, t: np.ndarray, x: np.ndarray, force: np.ndarray) -> dict:
@@ -85,10 +88,10 @@ def _sensors(rng: np.random.Generator, setting: _Setting, t: np.ndarray, x: np.n
     machine = setting.family.machine
     align = bool(rng.random() < 0.2)
     offset = float(rng.uniform(-2.0, 2.0)) if align else 0.0
-    enc_t = np.arange(0.0, DURATION_S + 0.5, 1.0 / ENCODER_HZ) + rng.uniform(0, 0.003)
+    enc_t = np.arange(0.0, setting.duration_s + 0.5, 1.0 / ENCODER_HZ) + rng.uniform(0, 0.003)
     enc_t = np.sort(enc_t + rng.normal(0, 0.0008, enc_t.size))
     counts = np.round(np.interp(enc_t, t, x) / (2 * math.pi * machine["r1_m"]) * machine["encoder_counts_per_rev"])
-    fp_t = np.arange(0.0, DURATION_S + 0.5, 1.0 / FORCE_HZ) + rng.uniform(0, 0.003)
+    fp_t = np.arange(0.0, setting.duration_s + 0.5, 1.0 / FORCE_HZ) + rng.uniform(0, 0.003)
     sway = np.convolve(rng.normal(0, 1.0, fp_t.size), np.ones(40) / math.sqrt(40), mode="same") * 4.0
     fp_f = np.interp(fp_t, t, force) + rng.normal(0, 3.0, fp_t.size) + sway
     return {"align": align, "offset": offset, "encoder": (enc_t + offset, counts), "plate": (fp_t + offset, fp_f)}
@@ -103,7 +106,7 @@ def _trial_document(patient: dict, week: int, leg: str, load: float, weight: flo
         "leg": leg,
         "load_fraction_bw": load,
         "weight_mass_kg": weight,
-        "window_s": [0.0, DURATION_S],
+        "window_s": [0.0, setting.duration_s],
         "joint": "hip_mid",
         "machine": dict(setting.family.machine),
         "calibration": "calibration.conf",
@@ -126,10 +129,12 @@ def generate_trial(
     thigh, shank = 0.245 * patient["height_m"], 0.246 * patient["height_m"]
     beta = math.radians(family.machine["beta_deg"])
     travel = full_range(thigh, shank)
-    plan = sled_motion(rng, family, capacity=capacity, load_fraction=load, range_m=travel, week=week)
+    plan = sled_motion(
+        rng, family, capacity=capacity, load_fraction=load, range_m=travel, week=week, duration_s=setting.duration_s
+    )
     force = true_force(plan.time_s, plan.displacement_m, family, patient_mass_kg=mass, weight_mass_kg=weight,
                        hidden=setting.hidden)  # fmt: skip
-    times = frame_times(rng, family, setting.camera_hz)
+    times = frame_times(rng, family, setting.camera_hz, setting.duration_s)
     capture = times + rng.normal(0, 0.003, times.size)
     hips = lagged(plan.time_s, plan.displacement_m, patient["hip_lag_s"]) * patient["hip_gain"]
     x_hip = np.interp(capture, plan.time_s, hips)
@@ -163,7 +168,7 @@ def generate_trial(
     (out / "calibration.conf").write_text(zed_conf(*setting.cameras))
     document = _trial_document(patient, week, leg, load, weight, setting, sensors["align"])
     (out / "trial.json").write_text(json.dumps(document, indent=1))
-    window = plan.time_s <= DURATION_S
+    window = plan.time_s <= setting.duration_s
     write_truth_series(truth_csv, plan.time_s[window], plan.displacement_m[window], force[window])
     return {
         "reps": machine_count(plan.displacement_m[window]),
@@ -222,7 +227,8 @@ def generate_cohort(
     out.mkdir(parents=True, exist_ok=True)
     cameras = rig(rng, family)
     to_camera, hip_start = machine_frame(rng, family)
-    setting = _Setting(family, cameras, to_camera, hip_start, _hidden_machine(rng, family), spec.camera_hz)
+    hidden = _hidden_machine(rng, family)
+    setting = _Setting(family, cameras, to_camera, hip_start, hidden, spec.camera_hz, spec.duration_s)
     patients, plan = _programme(rng, family, spec)
     keep = np.ones(len(plan), dtype=bool)
     if spec.target_tests is not None and spec.target_tests < len(plan):

@@ -61,7 +61,14 @@ def _pace(rng: np.random.Generator, family: Family, effort: float, week: int) ->
 
 
 def sled_motion(
-    rng: np.random.Generator, family: Family, *, capacity: float, load_fraction: float, range_m: float, week: int
+    rng: np.random.Generator,
+    family: Family,
+    *,
+    capacity: float,
+    load_fraction: float,
+    range_m: float,
+    week: int,
+    duration_s: float = DURATION_S,
 ) -> SetPlan:
     """Sled displacement over one interval on a fine grid (``FINE_HZ``).
 
@@ -73,9 +80,11 @@ def sled_motion(
         Load on the stack as a fraction of body weight.
     range_m : float
         The patient's full range of motion on this machine.
+    duration_s : float
+        Length of the recording: the set goes on to its end, and tires over it.
     """
     shape = PROFILES[family.profile]
-    t = np.arange(0.0, DURATION_S + 1.0, 1.0 / FINE_HZ)
+    t = np.arange(0.0, duration_s + 1.0, 1.0 / FINE_HZ)
     x = np.zeros_like(t)
     effort = load_fraction / 0.5 * (1.25 - capacity)
     push0, ret0, fatigue = _pace(rng, family, effort, week)
@@ -84,8 +93,8 @@ def sled_motion(
     flags = {"break": 0, "slam": 0, "failed": 0, "stutter": 0}
     did_break = rng.random() < 0.12
     break_at = rng.uniform(10, 24)
-    while clock < DURATION_S + 1.0:
-        progress = clock / DURATION_S
+    while clock < duration_s + 1.0:
+        progress = clock / duration_s
         slow = 1.0 + fatigue * progress
         push = push0 * slow * rng.uniform(0.94, 1.06)
         ret = ret0 * slow * rng.uniform(0.94, 1.06)

@@ -1,7 +1,8 @@
 """The project's method: robust rail-line track, robust GCV P-spline, complete machine model, the machine's count.
 
 Each hip is fitted on its own rail line in image space (:func:`~estimation.displacement.rail_displacement`),
-the fits merged by their information, smoothed by :func:`~estimation.smoothing.spline_track`; force is
+the fits merged by their information, smoothed by :func:`~estimation.smoothing.spline_track` (in blocks where
+the recording is long: :mod:`~estimation.blockwise`); force is
 :func:`~estimation.force.machine_force` (eq. 3 completed with the stack's inertia, friction and the
 moving share of the body); repetitions are the machine's rule on the smoothed track. ``docs/methods.md`` gives what
 each step buys.
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..blockwise import blockwise_spline_track
 from ..calibrate import PEAK_EDGE_S
 from ..displacement import RailFit, merge_rail_fits, rail_displacement
 from ..followers import follower_on_track, residual_scale_px
@@ -32,7 +34,7 @@ from ..rail_depth import RailDepth, rail_depth
 from ..rail_orientation import still_point
 from ..repetitions import count_repetitions
 from ..side_swaps import with_sides_restored
-from ..smoothing import Track, spline_track
+from ..smoothing import Track
 from ..still_reference import fast_motion, shared_part, still_reference
 from .base import Method
 
@@ -88,7 +90,7 @@ class DefaultMethod(Method):
         position, information = self._merged(data, fits, candidates, correction, foot)
         removed = None if correction is None else round(float(np.sqrt(np.mean(np.sum(correction**2, axis=2)))), 2)
         times = data.keypoints.times
-        track = spline_track(times, position, information, window=window, zero_at=float(times[0]))
+        track = blockwise_spline_track(times, position, information, window=window, zero_at=float(times[0]))
         inlier_res = np.concatenate([f.residual_px[f.inliers] for f in fits])
         rms = float(np.sqrt(np.mean(inlier_res**2))) if inlier_res.size else None
         geometry = {

@@ -1,0 +1,159 @@
+"""Long recordings smoothed in overlapping blocks, so that their cost grows with their length.
+
+:func:`~estimation.smoothing.spline_track` fits one P-spline to the whole recording. Its
+generalised eigendecomposition and the acceleration's posterior variance are dense in the
+spline's coefficients (one every 0.15 s), so its time grows with the cube of the recording's
+length and its memory with the square (``docs/methods.md`` gives the figures). A cubic
+B-spline's coefficients are pinned by the frames within a few knots of them, so a block of the
+recording fitted on its own agrees with the whole fit away from the block's ends.
+:func:`blockwise_spline_track` fits blocks of at most :data:`BLOCK_S` that overlap by
+:data:`OVERLAP_S` and keeps each block's curve on its own part, from the middle of one overlap
+to the middle of the next, where both neighbours are half an overlap from their ends: the
+overlap-save scheme of block filtering (Oppenheim & Schafer, *Discrete-Time Signal Processing*,
+3rd ed., sec. 8.7.3), with each block's penalty chosen by its own GCV. Recordings of at most
+:data:`BLOCK_S` are fitted whole, as before.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from .kinematics import MIN_FRAMES
+from .smoothing import OUTPUT_STEP_S, PEAK_STEP_S, Track, spline_track, uniform_grid
+
+__all__ = ["BLOCK_S", "OVERLAP_S", "block_spans", "blockwise_spline_track"]
+
+#: Longest span (s) fitted as one spline. The bench's and the paper's 35-s tests stay whole; a
+#: 60-s fit takes about half a second on one core.
+BLOCK_S = 60.0
+#: Overlap (s) of neighbouring blocks. Each block's curve is kept from half an overlap inside its
+#: ends, 33 knots: the ends' extra freedom (the acceleration's variance there, shrunk by
+#: ``smoothing._edge_shrinkage``) has died away well before (``tests/test_blockwise.py``).
+OVERLAP_S = 10.0
+
+
+def block_spans(
+    start: float, end: float, *, origin: float, block_s: float = BLOCK_S, overlap_s: float = OVERLAP_S
+) -> list[tuple[float, float]]:
+    """Spans of equal length, at most about ``block_s``, that cover ``[start, end]`` and overlap by ``overlap_s``.
+
+    Every span starts on the output grid from ``origin`` (rounded down to it), so that each
+    block's grid is a run of the recording's.
+
+    Raises
+    ------
+    ValueError
+        If the overlap is not positive or not shorter than the block.
+    """
+    if not 0.0 < overlap_s < block_s:
+        raise ValueError(f"overlap_s must lie strictly between 0 and block_s ({block_s}), got {overlap_s}")
+    span = end - start
+    if span <= block_s:
+        return [(start, end)]
+    count = math.ceil((span - overlap_s) / (block_s - overlap_s))
+    length = (span + (count - 1) * overlap_s) / count
+    starts = [
+        origin + OUTPUT_STEP_S * math.floor((start + k * (length - overlap_s) - origin) / OUTPUT_STEP_S)
+        for k in range(count)
+    ]
+    return [(a, a + length) for a in starts[:-1]] + [(starts[-1], end)]
+
+
+def blockwise_spline_track(
+    times: np.ndarray,
+    position: np.ndarray,
+    information: np.ndarray,
+    *,
+    window: tuple[float, float],
+    zero_at: float | None = None,
+    block_s: float = BLOCK_S,
+    overlap_s: float = OVERLAP_S,
+) -> Track:
+    """:func:`~estimation.smoothing.spline_track`, fitted in overlapping blocks where the recording is long.
+
+    Parameters
+    ----------
+    times, position, information : ndarray, shape (n,)
+        As :func:`~estimation.smoothing.spline_track` takes them.
+    window : (start, end)
+        Output interval (camera clock).
+    zero_at : float, optional
+        As :func:`~estimation.smoothing.spline_track` reads it; in blocks the mean is read off the
+        owning block's curve on its 10-ms grid, linearly interpolated (within 0.1 mm of the
+        spline at the sled's accelerations).
+    block_s, overlap_s : float
+        Longest span fitted whole, and the overlap of neighbouring blocks.
+
+    Returns
+    -------
+    Track
+        On the output grids of ``window``, each sample from the block that owns it; its
+        ``standard_error_m`` the root mean square of the blocks', weighted by their frames.
+    """
+    usable = np.isfinite(position) & (information > 0)
+    seen = times[usable]
+    if not seen.size or max(seen[-1], window[1]) - min(seen[0], window[0]) <= block_s:
+        return spline_track(times, position, information, window=window, zero_at=zero_at)
+    start, end = min(seen[0], window[0]), max(seen[-1], window[1])
+    spans = _with_frames(block_spans(start, end, origin=window[0], block_s=block_s, overlap_s=overlap_s), seen)
+    cuts = np.array([(nxt[0] + prev[1]) / 2 for prev, nxt in itertools.pairwise(spans)])
+    grids = uniform_grid(*window, OUTPUT_STEP_S), uniform_grid(*window, PEAK_STEP_S)
+    zero_times = None
+    if zero_at is not None:
+        starting = seen[(seen >= zero_at) & (seen <= zero_at + 0.5)]
+        zero_times = starting if starting.size else seen[:1]
+    owners = [np.searchsorted(cuts, grid, side="right") for grid in grids]
+    wanted = set(np.concatenate(owners).tolist())
+    zero_owner = None if zero_times is None else int(np.searchsorted(cuts, zero_times[0], side="right"))
+    blocks, frames = {}, {}
+    for k in sorted(wanted | {zero_owner} - {None}):
+        inside = (times >= spans[k][0]) & (times <= spans[k][1])
+        blocks[k] = spline_track(times[inside], position[inside], information[inside], window=spans[k])
+        frames[k] = int(np.sum(inside & usable))
+    error = math.sqrt(sum(frames[k] * blocks[k].standard_error_m ** 2 for k in blocks) / sum(frames.values()))
+
+    def stitched(level: str | None) -> Track:
+        parts = {k: getattr(track, level) if level else track for k, track in blocks.items()}
+        zero = 0.0
+        if zero_owner is not None:
+            twin = parts[zero_owner].fine
+            zero = float(np.mean(np.interp(zero_times, twin.time_s, twin.displacement_m)))
+        main, fine = (
+            _joined(grid, owner, parts_on, window[0], zero, error)
+            for grid, owner, parts_on in zip(grids, owners, (parts, {k: t.fine for k, t in parts.items()}), strict=True)
+        )
+        return replace(main, fine=fine)
+
+    return replace(stitched(None), uniform=stitched("uniform"))
+
+
+def _with_frames(spans: list[tuple[float, float]], seen: np.ndarray) -> list[tuple[float, float]]:
+    """``spans``, each one with fewer than ``MIN_FRAMES`` usable frames merged into a neighbour."""
+    spans = list(spans)
+    while len(spans) > 1:
+        counts = [int(np.sum((seen >= a) & (seen <= b))) for a, b in spans]
+        short = next((k for k, count in enumerate(counts) if count < MIN_FRAMES), None)
+        if short is None:
+            break
+        other = short + 1 if short + 1 < len(spans) else short - 1
+        low, high = sorted((short, other))
+        spans[low : high + 1] = [(spans[low][0], spans[high][1])]
+    return spans
+
+
+def _joined(
+    grid: np.ndarray, owner: np.ndarray, tracks: dict[int, Track], origin: float, zero: float, error: float
+) -> Track:
+    """One track on ``grid``: each sample from the block ``owner`` names, less ``zero``."""
+    step = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
+    position, velocity, acceleration = (np.empty(grid.size) for _ in range(3))
+    for k, track in tracks.items():
+        at = np.flatnonzero(owner == k)
+        local = at - round((float(track.time_s[0]) - origin) / step)
+        position[at] = track.displacement_m[local] - zero
+        velocity[at], acceleration[at] = track.velocity_mps[local], track.acceleration_mps2[local]
+    return Track(grid, position, position, velocity, acceleration, error)
