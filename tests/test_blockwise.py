@@ -12,6 +12,7 @@ from estimation.blockwise import BLOCK_S, OVERLAP_S, block_spans, blockwise_spli
 from estimation.methods import default
 from estimation.pipeline import run_trial
 from estimation.smoothing import OUTPUT_STEP_S, spline_track
+from estimation.tools.cli import main as cli_main
 from estimation.tools.truth import Truth, _against_truth
 from synth.cohort import CohortSpec, generate_cohort
 
@@ -117,5 +118,15 @@ def test_it_estimates_a_long_trial_as_well_as_the_whole_fit(long_trials, monkeyp
             errors[name, path] = _against_truth(result, truth.series(path), (0.0, 130.0))
     for path in truth.document["trials"]:
         (blocks_x, blocks_f), (whole_x, whole_f) = errors["blocks", path], errors["whole", path]
-        # Half a point of NRMSE: the blocks' own penalties move a 35-s cohort's figures by hundredths.
+        # Half a point of NRMSE: the blocks' own penalties moved these trials' figures by 0.03 points at most
+        # (uncalibrated displacement 7.5-12.8 %, force 4.2-5.5 %), and 150-s cohorts' by hundredths.
         assert blocks_x <= whole_x + 0.005 and blocks_f <= whole_f + 0.005, (path, errors)
+
+
+def test_it_benchmarks_a_trial_by_its_length(capsys):
+    assert cli_main(["bench-long", "--duration-s", "35", "--camera-hz", "8"]) == 0
+    row = capsys.readouterr().out.strip().splitlines()[-1].split()
+    duration, cpu_s, peak_mb, displacement, force = row
+    assert duration == "35" and float(cpu_s) > 0 and float(peak_mb) > 0
+    # A held-out 35-s trial reads 5-8 % displacement and force NRMSE uncalibrated; 20 % would be a broken run.
+    assert 0 < float(displacement.rstrip("%")) < 20 and 0 < float(force.rstrip("%")) < 20

@@ -133,9 +133,12 @@ def one_core_command(argv: list[str]) -> tuple[list[str], dict[str, str]] | None
     """
     if os.environ.get(_PINNED) == "1" or not hasattr(os, "sched_setaffinity"):
         return None
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    env[_PINNED] = "1"
-    return [sys.executable, "-m", "estimation", "bench", *argv], env
+    return [sys.executable, "-m", "estimation", "bench", *argv], {**one_blas_thread(), _PINNED: "1"}
+
+
+def one_blas_thread() -> dict[str, str]:
+    """This process's environment with every BLAS library held to one thread (read when numpy starts)."""
+    return dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
 
 
 _PINNED = "ACLPRESS_BENCH_ONE_CORE"

@@ -1,4 +1,4 @@
-"""Command line: ``python -m estimation {run,cohort,fit-machine,keypoints,synth,bench,bench-pose}``.
+"""Command line: ``python -m estimation {run,cohort,fit-machine,keypoints,synth,bench,bench-pose,bench-long}``.
 
 Exit status 0 on success, 2 for input the pipeline cannot use (the message names the
 file, row and field), as a clinic's script can tell a bad file from a crash.
@@ -122,6 +122,12 @@ def _bench_pose(args: argparse.Namespace) -> None:
     )
 
 
+def _bench_long(args: argparse.Namespace) -> None:
+    from .bench_long import main as bench_long_main  # noqa: PLC0415
+
+    bench_long_main(durations=args.duration_s, camera_hz=args.camera_hz)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m estimation", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -179,6 +185,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pose.add_argument("--mediapipe-python", type=Path, help="a python with mediapipe 0.10.14, for the comparison")
     pose.set_defaults(handler=_bench_pose)
+    long = sub.add_parser("bench-long", help="one trial's time and memory as its recording grows")
+    long.add_argument("--duration-s", type=float, nargs="+", default=[35.0, 120.0, 300.0, 600.0, 1200.0])
+    long.add_argument("--camera-hz", type=float, default=30.0)
+    long.set_defaults(handler=_bench_long)
     return parser
 
 
