@@ -101,7 +101,8 @@ def blockwise_spline_track(
     start, end = min(seen[0], window[0]), max(seen[-1], window[1])
     spans = _with_frames(block_spans(start, end, origin=window[0], block_s=block_s, overlap_s=overlap_s), seen)
     cuts = np.array([(nxt[0] + prev[1]) / 2 for prev, nxt in itertools.pairwise(spans)])
-    grids = uniform_grid(*window, OUTPUT_STEP_S), uniform_grid(*window, PEAK_STEP_S)
+    steps = OUTPUT_STEP_S, PEAK_STEP_S
+    grids = [uniform_grid(*window, step) for step in steps]
     zero_times = None
     if zero_at is not None:
         starting = seen[(seen >= zero_at) & (seen <= zero_at + 0.5)]
@@ -122,9 +123,10 @@ def blockwise_spline_track(
         if zero_owner is not None:
             twin = parts[zero_owner].fine
             zero = float(np.mean(np.interp(zero_times, twin.time_s, twin.displacement_m)))
+        twins = {k: track.fine for k, track in parts.items()}
         main, fine = (
-            _joined(grid, owner, parts_on, window[0], zero, error)
-            for grid, owner, parts_on in zip(grids, owners, (parts, {k: t.fine for k, t in parts.items()}), strict=True)
+            _joined(grid, step, owner, on, window[0], zero, error)
+            for grid, step, owner, on in zip(grids, steps, owners, (parts, twins), strict=True)
         )
         return replace(main, fine=fine)
 
@@ -146,10 +148,18 @@ def _with_frames(spans: list[tuple[float, float]], seen: np.ndarray) -> list[tup
 
 
 def _joined(
-    grid: np.ndarray, owner: np.ndarray, tracks: dict[int, Track], origin: float, zero: float, error: float
+    grid: np.ndarray,
+    step: float,
+    owner: np.ndarray,
+    tracks: dict[int, Track],
+    origin: float,
+    zero: float,
+    error: float,
 ) -> Track:
-    """One track on ``grid``: each sample from the block ``owner`` names, less ``zero``."""
-    step = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
+    """One track on ``grid`` (``step`` apart from ``origin``), each sample from the block ``owner`` names.
+
+    Positions are less ``zero``. Each block's grid starts on a point of this one, so its samples are read by index.
+    """
     position, velocity, acceleration = (np.empty(grid.size) for _ in range(3))
     for k, track in tracks.items():
         at = np.flatnonzero(owner == k)
