@@ -7,11 +7,11 @@ length and its memory with the square (``docs/methods.md`` gives the figures). A
 B-spline's coefficients are pinned by the frames within a few knots of them, so a block of the
 recording fitted on its own agrees with the whole fit away from the block's ends.
 :func:`blockwise_spline_track` fits blocks of at most :data:`BLOCK_S` that overlap by
-:data:`OVERLAP_S` and keeps each block's curve on its own part, from the middle of one overlap
-to the middle of the next, where both neighbours are half an overlap from their ends: the
-overlap-save scheme of block filtering (Oppenheim & Schafer, *Discrete-Time Signal Processing*,
-3rd ed., sec. 8.7.3), with each block's penalty chosen by its own GCV. Recordings of at most
-:data:`BLOCK_S` are fitted whole, as before.
+:data:`OVERLAP_S`, each with its own GCV penalty, and joins them with weights that sum to one:
+each block's weight is 1 on its own part and falls linearly to 0 across the middle half of each
+overlap, as weighted overlap-add joins short-time blocks (Crochiere, *IEEE Trans. ASSP* 28, 1980).
+So no sample is read within a quarter of an overlap of a block's end, and no cut makes a step.
+Recordings of at most :data:`BLOCK_S` are fitted whole, as before.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ __all__ = ["BLOCK_S", "OVERLAP_S", "block_spans", "blockwise_spline_track"]
 #: Longest span (s) fitted as one spline. The bench's and the paper's 35-s tests stay whole; a
 #: 60-s fit takes about half a second on one core.
 BLOCK_S = 60.0
-#: Overlap (s) of neighbouring blocks. Each block's curve is kept from half an overlap inside its
-#: ends, 33 knots: the ends' extra freedom (the acceleration's variance there, shrunk by
-#: ``smoothing._edge_shrinkage``) has died away well before (``tests/test_blockwise.py``).
+#: Overlap (s) of neighbouring blocks. Their weights cross over its middle half, so no sample is
+#: read within 2.5 s (16 knots) of a block's end, where the ends' extra freedom (the acceleration's
+#: variance there, shrunk by ``smoothing._edge_shrinkage``) lives (``tests/test_blockwise.py``).
 OVERLAP_S = 10.0
 
 
@@ -91,8 +91,9 @@ def blockwise_spline_track(
     Returns
     -------
     Track
-        On the output grids of ``window``, each sample from the block that owns it; its
-        ``standard_error_m`` the root mean square of the blocks', weighted by their frames.
+        On the output grids of ``window``: each sample from the block that owns it, or near a cut
+        the two blocks' weighted mean; its ``standard_error_m`` the root mean square of the
+        blocks', weighted by their frames.
     """
     usable = np.isfinite(position) & (information > 0)
     seen = times[usable]
@@ -107,8 +108,8 @@ def blockwise_spline_track(
     if zero_at is not None:
         starting = seen[(seen >= zero_at) & (seen <= zero_at + 0.5)]
         zero_times = starting if starting.size else seen[:1]
-    owners = [np.searchsorted(cuts, grid, side="right") for grid in grids]
-    wanted = set(np.concatenate(owners).tolist())
+    shares = [_shares(grid, cuts, overlap_s / 4) for grid in grids]
+    wanted = {k for on_grid in shares for k, share in enumerate(on_grid) if share.any()}
     zero_owner = None if zero_times is None else int(np.searchsorted(cuts, zero_times[0], side="right"))
     blocks, frames = {}, {}
     for k in sorted(wanted | {zero_owner} - {None}):
@@ -125,8 +126,8 @@ def blockwise_spline_track(
             zero = float(np.mean(np.interp(zero_times, twin.time_s, twin.displacement_m)))
         twins = {k: track.fine for k, track in parts.items()}
         main, fine = (
-            _joined(grid, step, owner, on, window[0], zero, error)
-            for grid, step, owner, on in zip(grids, steps, owners, (parts, twins), strict=True)
+            _joined(grid, step, share, on, window[0], zero, error)
+            for grid, step, share, on in zip(grids, steps, shares, (parts, twins), strict=True)
         )
         return replace(main, fine=fine)
 
@@ -147,23 +148,33 @@ def _with_frames(spans: list[tuple[float, float]], seen: np.ndarray) -> list[tup
     return spans
 
 
+def _shares(grid: np.ndarray, cuts: np.ndarray, half_s: float) -> list[np.ndarray]:
+    """Each block's weight at every sample of ``grid``: 1 on its own part, falling linearly to 0 across ``half_s``
+    either side of each cut, so that the weights sum to 1 and no cut makes a step."""
+    rising = [np.ones(grid.size), *(np.clip((grid - cut + half_s) / (2 * half_s), 0.0, 1.0) for cut in cuts)]
+    rising.append(np.zeros(grid.size))
+    return [rising[k] * (1.0 - rising[k + 1]) for k in range(cuts.size + 1)]
+
+
 def _joined(
     grid: np.ndarray,
     step: float,
-    owner: np.ndarray,
+    shares: list[np.ndarray],
     tracks: dict[int, Track],
     origin: float,
     zero: float,
     error: float,
 ) -> Track:
-    """One track on ``grid`` (``step`` apart from ``origin``), each sample from the block ``owner`` names.
+    """One track on ``grid`` (``step`` apart from ``origin``): the blocks' samples weighted by their ``shares``.
 
     Positions are less ``zero``. Each block's grid starts on a point of this one, so its samples are read by index.
     """
-    position, velocity, acceleration = (np.empty(grid.size) for _ in range(3))
+    position, velocity, acceleration = (np.zeros(grid.size) for _ in range(3))
     for k, track in tracks.items():
-        at = np.flatnonzero(owner == k)
+        at = np.flatnonzero(shares[k])
         local = at - round((float(track.time_s[0]) - origin) / step)
-        position[at] = track.displacement_m[local] - zero
-        velocity[at], acceleration[at] = track.velocity_mps[local], track.acceleration_mps2[local]
-    return Track(grid, position, position, velocity, acceleration, error)
+        weight = shares[k][at]
+        position[at] += weight * track.displacement_m[local]
+        velocity[at] += weight * track.velocity_mps[local]
+        acceleration[at] += weight * track.acceleration_mps2[local]
+    return Track(grid, position - zero, position - zero, velocity, acceleration, error)
