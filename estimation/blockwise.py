@@ -149,8 +149,11 @@ def _with_frames(spans: list[tuple[float, float]], seen: np.ndarray) -> list[tup
 
 
 def _shares(grid: np.ndarray, cuts: np.ndarray, half_s: float) -> list[np.ndarray]:
-    """Each block's weight at every sample of ``grid``: 1 on its own part, falling linearly to 0 across ``half_s``
-    either side of each cut, so that the weights sum to 1 and no cut makes a step."""
+    """Each block's weight at every sample of ``grid``.
+
+    1 on the block's own part, falling linearly to 0 across ``half_s`` either side of each cut, so
+    that the weights sum to 1 and no cut makes a step.
+    """
     rising = [np.ones(grid.size), *(np.clip((grid - cut + half_s) / (2 * half_s), 0.0, 1.0) for cut in cuts)]
     rising.append(np.zeros(grid.size))
     return [rising[k] * (1.0 - rising[k + 1]) for k in range(cuts.size + 1)]
@@ -177,4 +180,5 @@ def _joined(
         position[at] += weight * track.displacement_m[local]
         velocity[at] += weight * track.velocity_mps[local]
         acceleration[at] += weight * track.acceleration_mps2[local]
-    return Track(grid, position - zero, position - zero, velocity, acceleration, error)
+    position -= zero
+    return Track(grid, position, position, velocity, acceleration, error)
