@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from .kinematics import MIN_FRAMES
-from .smoothing import OUTPUT_STEP_S, PEAK_STEP_S, Track, spline_track, uniform_grid
+from .smoothing import OUTPUT_STEP_S, PEAK_STEP_S, Track, spline_track, uniform_grid, zero_frames
 
 __all__ = ["BLOCK_S", "OVERLAP_S", "block_spans", "blockwise_spline_track"]
 
@@ -97,17 +97,16 @@ def blockwise_spline_track(
     """
     usable = np.isfinite(position) & (information > 0)
     seen = times[usable]
-    if not seen.size or max(seen[-1], window[1]) - min(seen[0], window[0]) <= block_s:
+    if not seen.size:
         return spline_track(times, position, information, window=window, zero_at=zero_at)
     start, end = min(seen[0], window[0]), max(seen[-1], window[1])
+    if end - start <= block_s:
+        return spline_track(times, position, information, window=window, zero_at=zero_at)
     spans = _with_frames(block_spans(start, end, origin=window[0], block_s=block_s, overlap_s=overlap_s), seen)
     cuts = np.array([(nxt[0] + prev[1]) / 2 for prev, nxt in itertools.pairwise(spans)])
     steps = OUTPUT_STEP_S, PEAK_STEP_S
     grids = [uniform_grid(*window, step) for step in steps]
-    zero_times = None
-    if zero_at is not None:
-        starting = seen[(seen >= zero_at) & (seen <= zero_at + 0.5)]
-        zero_times = starting if starting.size else seen[:1]
+    zero_times = None if zero_at is None else zero_frames(seen, zero_at)
     shares = [_shares(grid, cuts, overlap_s / 4) for grid in grids]
     wanted = {k for on_grid in shares for k, share in enumerate(on_grid) if share.any()}
     zero_owner = None if zero_times is None else int(np.searchsorted(cuts, zero_times[0], side="right"))

@@ -205,10 +205,7 @@ def spline_track(
     # spline's end point (2.2 % vs 1.5 % of the range in offset on the synthetic cohort). It is
     # read at that half second's frames: where the frames resume only after a gap, the spline
     # between them is unsupported (a held-out trial that lost 1.5 s of frames read 0.35 m at rest).
-    zero_times = None
-    if zero_at is not None:
-        starting = t[(t >= zero_at) & (t <= zero_at + 0.5)]
-        zero_times = starting if starting.size else t[:1]
+    zero_times = None if zero_at is None else zero_frames(t, zero_at)
     fine = uniform_grid(window[0], window[1], peak_step_s)
     grids = ((grid, _curvature_design(knots, grid)), (fine, _curvature_design(knots, fine)))
     uniform = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), zero_times, y.size, grids)
@@ -221,6 +218,12 @@ def spline_track(
         fit = gcv_fit(basis, y, w, penalty)
     adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), zero_times, y.size, grids)
     return replace(adaptive, uniform=uniform)
+
+
+def zero_frames(times: np.ndarray, zero_at: float) -> np.ndarray:
+    """The usable frames' ``times`` of the half second from ``zero_at``, or the first one if there are none."""
+    starting = times[(times >= zero_at) & (times <= zero_at + 0.5)]
+    return starting if starting.size else times[:1]
 
 
 def _curvature_design(knots: np.ndarray, grid: np.ndarray) -> csr_array:
