@@ -46,6 +46,7 @@ from .force import FitSample, NormalEquations, machine_force, normal_equations, 
 from .machine import Machine
 from .predictive import leave_one_group_out, prediction_interval, weighted_lstsq
 from .rail_depth import RailDepth, depth_gain, depth_prior
+from .repetitions import repeatable_peak_force, repetition_peaks_on, repetition_table
 from .scoring import nrmse
 from .smoothing import Track
 
@@ -294,4 +295,80 @@ def _fit_others(others: list[Instrumented], lag: float, lead: float) -> Machine 
     peak = _peak_terms(others, machine)
     if peak is not None:
         machine = replace(machine, peak_model=peak[0], peak_interval_log=peak[1])
+    repeatable = _repeatable_terms(others, machine)
+    if repeatable is not None:
+        machine = replace(machine, repeatable_peak_model=repeatable[0], repeatable_peak_interval_log=repeatable[1])
     return machine
+
+
+def repeatable_peaks(sample: Instrumented, machine: Machine) -> tuple[float | None, float | None]:
+    """The camera's and the plate's repeatable peak of one instrumented trial (:func:`repeatable_peak_force`).
+
+    The camera's repetitions are found on its track and their peaks read on its ``fine`` twin,
+    as the result document reads them; the plate's on the encoder's track, as the machine counts.
+    """
+    track = sample.track
+    reps = repetition_table(track.time_s, track.smoothed_m, track.velocity_mps, force_n=_force(sample, machine))
+    if track.fine is not None:
+        for rep, peak in zip(reps, repetition_peaks_on(reps, track.fine.time_s, _force(sample, machine, track.fine))):
+            rep.peak_force_n = peak
+    x = sample.displacement_m
+    plate = None
+    if np.all(np.isfinite(x)) and np.all(np.isfinite(sample.force_n)):
+        plate_reps = repetition_table(track.time_s, x, np.gradient(x, track.time_s), force_n=sample.force_n)
+        plate = repeatable_peak_force(plate_reps)
+    return repeatable_peak_force(reps), plate
+
+
+def repeatable_dynamic(camera_dynamic_n: float, model: tuple[float, float]) -> float:
+    """The plate's dynamic repeatable peak read off the camera's by the measurement model ``(a, b)``.
+
+    The model states the camera's dynamic part as ``exp(a) plate^b``; the inverse is
+    ``exp((log camera - a) / b)``.
+    """
+    a, b = model
+    return float(np.exp((np.log(camera_dynamic_n) - a) / b))
+
+
+def _repeatable_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tuple | None] | None:
+    """The repeatable peak's measurement model over ``others`` and the 95 % prediction interval of its log ratio.
+
+    The model is the camera's dynamic part (its repeatable peak above the force at rest) as a power
+    of the plate's, ``log camera = a + b log plate``, fitted by least squares in that direction (the
+    plate's error is small beside the camera's) and inverted (:func:`repeatable_dynamic`): a
+    calibration curve, the same for every trial. The smoother attenuates a push's acceleration,
+    the more the faster the push, so ``b < 1``; the inverse reads a change at full size where a
+    regression of the plate on the camera would shrink every week towards the cohort's usual value
+    (regression dilution), and a gain alone would leave it short by ``b``. The interval is
+    :func:`~estimation.predictive.prediction_interval` of ``log(plate / calibrated)``, each trial
+    calibrated by the model fitted without its own patient.
+    """
+    rows = []
+    for sample in others:
+        camera, plate = repeatable_peaks(sample, machine)
+        rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)
+        if camera is not None and plate is not None and camera > rest and plate > rest:
+            rows.append((sample.patient, rest, np.log(camera - rest), np.log(plate - rest)))
+    if len(rows) < 5:
+        return None
+    groups = np.array([r[0] for r in rows])
+    rest, camera, plate = (np.array([r[k] for r in rows]) for k in (1, 2, 3))
+
+    def fitted(keep: np.ndarray) -> tuple[float, float] | None:
+        spread = np.var(plate[keep])
+        if keep.sum() < 3 or spread <= 0:
+            return None
+        b = float(np.mean((plate[keep] - plate[keep].mean()) * (camera[keep] - camera[keep].mean())) / spread)
+        return (float(camera[keep].mean() - b * plate[keep].mean()), b) if b > 0 else None
+
+    model = fitted(np.ones(groups.size, dtype=bool))
+    if model is None:
+        return None
+    residual = []
+    for k, group in enumerate(groups):
+        unseen = fitted(groups != group)
+        if unseen is not None:
+            dynamic = repeatable_dynamic(float(np.exp(camera[k])), unseen)
+            residual.append(np.log((rest[k] + np.exp(plate[k])) / (rest[k] + dynamic)))
+    residual = np.asarray(residual)
+    return model, prediction_interval(residual) if residual.size >= 5 else None

@@ -39,6 +39,12 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     peak)``, a prediction interval of that log ratio over the calibration's trials, each modelled
     without its own patient (``estimation.calibrate``). A fit stored before 2026-12-18 holds the
     2.5 and 97.5 % quantiles of the fit's own log ratios, which are narrower.
+``repeatable_peak_model``, ``repeatable_peak_interval_log``
+    ``(a, b)``: the camera's repeatable peak (the median of the counted repetitions' peak forces)
+    above the force at rest as ``exp(a) plate^b`` of the plate's, fitted over the calibration's
+    trials and inverted for each trial; and the 95 % prediction interval of ``log(plate /
+    calibrated camera)``. One calibration curve for every trial, so a week's change is not pulled
+    towards the patient's usual value (``estimation.calibrate``).
 ``rail_depth_m``, ``rail_depth_spread_m``
     The hips' rail depth from the camera over the calibration's trials (their median) and the
     spread of the trials' true depths beyond their own errors (:func:`estimation.rail_depth.depth_prior`):
@@ -75,6 +81,8 @@ class Machine:
     peak_interval_log: tuple[float, float] | None = None
     rail_depth_m: float | None = None
     rail_depth_spread_m: float | None = None
+    repeatable_peak_model: tuple[float, float] | None = None
+    repeatable_peak_interval_log: tuple[float, float] | None = None
 
     @property
     def alpha(self) -> float:

@@ -39,6 +39,8 @@ FITTED_FIELDS = (
     "peak_interval_log",
     "rail_depth_m",
     "rail_depth_spread_m",
+    "repeatable_peak_model",
+    "repeatable_peak_interval_log",
 )
 #: The scalar fitted fields, whose spread over the leave-one-out fits is their uncertainty.
 SCALAR_FIELDS = FITTED_FIELDS[:6]

@@ -204,3 +204,37 @@ def _flag(
     for left, right in itertools.pairwise(reps):
         if right.start_s - left.end_s > break_s:
             left.flags.append("break")
+
+
+def repetition_peaks_on(
+    reps: list[Repetition], time_s: np.ndarray, force_n: np.ndarray
+) -> list[float | None]:
+    """Each repetition's largest finite force of ``force_n`` (at ``time_s``) between its start and end.
+
+    The per-repetition table reads its peaks on the track's output grid; a finer grid of the same
+    curve (the spline's 10-ms twin) holds the top of a short push that the output grid steps over.
+    """
+    time_s, force_n = np.asarray(time_s, dtype=float), np.asarray(force_n, dtype=float)
+    peaks: list[float | None] = []
+    for rep in reps:
+        inside = (time_s >= rep.start_s) & (time_s <= rep.end_s) & np.isfinite(force_n)
+        peaks.append(float(np.max(force_n[inside])) if inside.any() else rep.peak_force_n)
+    return peaks
+
+
+def repeatable_peak_force(reps: list[Repetition] | list[dict]) -> float | None:
+    """The set's repeatable peak force: the median of the counted repetitions' peak forces.
+
+    The paper's peak is the largest force of the whole window: the one fastest catch of the set,
+    an extreme value that moves from week to week with how hard one repetition was slammed. The
+    median over the counted repetitions reads what the leg does repetition after repetition (a
+    median, so one slammed or one failed repetition does not move it). ``None`` where no counted
+    repetition carries a force. Accepts :class:`Repetition` objects or their :meth:`~Repetition.to_dict`.
+    """
+    values = [
+        rep["peak_force_n"] if isinstance(rep, dict) else rep.peak_force_n
+        for rep in reps
+        if (rep["counted"] if isinstance(rep, dict) else rep.counted)
+    ]
+    values = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.median(values)) if values else None

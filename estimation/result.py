@@ -13,13 +13,13 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .calibrate import force_at_rest, interior_peak, peak_features
+from .calibrate import force_at_rest, interior_peak, peak_features, repeatable_dynamic
 from .io import TrialData
 from .kinematics import Kinematics, trial_window
 from .machine import Machine
 from .methods import get_method
 from .rail_depth import depth_gain
-from .repetitions import count_repetitions, repetition_table
+from .repetitions import count_repetitions, repeatable_peak_force, repetition_peaks_on, repetition_table
 from .scoring import (
     count_error,
     encoder_displacement,
@@ -153,6 +153,38 @@ def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: M
     return block
 
 
+def _rest(data: TrialData, machine: Machine) -> float | None:
+    """The complete model's plate force with the sled still, where the trial gives both masses."""
+    trial = data.trial
+    if trial.patient_mass_kg is None or trial.weight_mass_kg is None:
+        return None
+    return force_at_rest(machine, trial.patient_mass_kg, trial.weight_mass_kg)
+
+
+def _repeatable_peak(
+    repetitions: list[dict[str, Any]], measured: list[dict[str, Any]] | None, machine: Machine, rest_n: float | None
+) -> dict[str, Any]:
+    """The repeatable peak (:func:`~estimation.repetitions.repeatable_peak_force`) of the estimate and the plate.
+
+    Where the machine is calibrated, the estimate's dynamic part (above the force at rest
+    ``rest_n``) is read through ``machine.repeatable_peak_model``, one calibration curve for every trial, so that a
+    week's change is read at full size, and carries the 95 % interval
+    ``machine.repeatable_peak_interval_log`` (:mod:`estimation.calibrate`).
+    """
+    estimated = repeatable_peak_force(repetitions)
+    block: dict[str, Any] = {"measured": repeatable_peak_force(measured) if measured else None}
+    if estimated is None or rest_n is None or machine.repeatable_peak_model is None:
+        return {"estimated": estimated} | block
+    if estimated <= rest_n:
+        return {"estimated": estimated} | block
+    estimated = rest_n + repeatable_dynamic(estimated - rest_n, machine.repeatable_peak_model)
+    block["estimated"] = estimated
+    if machine.repeatable_peak_interval_log is not None:
+        low, high = machine.repeatable_peak_interval_log
+        block["interval"] = [estimated * math.exp(low), estimated * math.exp(high)]
+    return block
+
+
 def _series(values: np.ndarray | None, digits: int) -> list[float | None] | None:
     """Rounded values, ``None`` for non-finite ones."""
     if values is None:
@@ -173,8 +205,14 @@ def _json_safe(value: Any) -> Any:
 
 
 def _repetitions(
-    track: Track, force: np.ndarray | None, machine: Machine, frame_times: np.ndarray, angles: np.ndarray | None
+    track: Track,
+    force: np.ndarray | None,
+    machine: Machine,
+    frame_times: np.ndarray,
+    angles: np.ndarray | None,
+    fine_force: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
+    """The per-repetition table; each repetition's peak force read on the track's ``fine`` twin where given."""
     reps = repetition_table(
         track.time_s,
         track.smoothed_m,
@@ -182,6 +220,9 @@ def _repetitions(
         force_n=force,
         force_to_rail=math.cos(machine.alpha + machine.beta),
     )
+    if fine_force is not None and track.fine is not None:
+        for rep, peak in zip(reps, repetition_peaks_on(reps, track.fine.time_s, fine_force), strict=True):
+            rep.peak_force_n = peak
     out = []
     for rep in reps:
         if angles is not None:
@@ -253,7 +294,13 @@ def build_result(
     meas_f = measured.force_n if measured is not None else None
     reps_est = method.count(track)
     reps_meas = measured.repetitions if measured is not None else None
-    repetitions = _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg)
+    fine_force = (
+        estimate_force(replace(kin, track=track.fine), data, machine=machine)
+        if force is not None and track.fine is not None
+        else None
+    )
+    repetitions = _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg, fine_force)
+    repetitions_measured = _measured_repetitions(track, measured, machine, kin.frame_times)
     result = {
         "format": RESULT_FORMAT,
         "pipeline_version": __version__,
@@ -274,11 +321,12 @@ def build_result(
             "incomplete": sum(not r["counted"] for r in repetitions),
         },
         "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
+        "repeatable_peak_force_n": _repeatable_peak(repetitions, repetitions_measured, machine, _rest(data, machine)),
         "clock_offset_s": measured.clock_offset_s if measured else None,
         "accuracy": _accuracy(kin, force, measured, reps_est, reps_meas),
         "quality": _quality(kin, data, depth),
         "repetitions": repetitions,
-        "repetitions_measured": _measured_repetitions(track, measured, machine, kin.frame_times),
+        "repetitions_measured": repetitions_measured,
         "geometry": kin.geometry,
         "trial": {
             "patient_id": data.trial.patient_id,

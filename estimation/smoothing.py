@@ -117,12 +117,11 @@ ADAPTIVE_ROUNDS = 2
 #: variance per difference overfits, and a push, a return or a pause lasts about a second. Chosen on
 #: the tuning family among 0.6, 1, 1.4 and 1.8 s (force 94.16, 94.33, 94.34, 94.32 % with one round).
 ADAPTIVE_WINDOW_S = 1.0
-#: Spacing of the spline's knots (s). With one penalty for the whole window, knots every 0.1 to
-#: 0.175 s gained at most 0.12 points of force over 0.2 s, which was kept as the cheaper; once the penalty
-#: adapts locally (light through a slam) the finer knots pay: on the tuning family's 505-test cohort
-#: at 8 Hz, 0.1, 0.125, 0.15, 0.175, 0.2 and 0.25 s read 94.52, 94.53, 94.55, 94.45, 94.33 and
-#: 93.77 % force accuracy (docs/methods.md).
-KNOT_SPACING_S = 0.15
+#: Spacing of the spline's knots in frame intervals (the median interval between usable frames):
+#: a knot per 1.2 frames lets the spline draw whatever the frames hold, at any frame rate, and the
+#: GCV penalty, not the knots, decides the smoothness (Eilers & Marx 1996). At 8 Hz it is the
+#: 0.15 s chosen on the tuning family (docs/methods.md, the smoother).
+KNOTS_PER_FRAME = 1.2
 #: Step (s) of the grid on which :func:`spline_track` also evaluates its curve for the peak. On the
 #: 0.05-s output grid the calibrated peak read 7.43 % off the truth on the tuning family's 505-test
 #: cohort at 8 Hz (correlation 0.862), on this grid 6.99 % (0.888); at 30 Hz 7.05 % (0.894) against
@@ -141,7 +140,7 @@ def spline_track(
     window: tuple[float, float],
     step_s: float = OUTPUT_STEP_S,
     peak_step_s: float = PEAK_STEP_S,
-    knot_spacing_s: float = KNOT_SPACING_S,
+    knot_spacing_s: float | None = None,
     penalty_order: int = 3,
     robust_rounds: int = 2,
     adaptive_rounds: int = ADAPTIVE_ROUNDS,
@@ -172,6 +171,8 @@ def spline_track(
         Output interval (camera clock).
     step_s : float
         Output grid step.
+    knot_spacing_s : float, optional
+        Spacing of the knots (s); by default :func:`knot_spacing` of the usable frames.
     peak_step_s : float
         Step of the ``fine`` twin's grid, on which the peak is read.
     robust_rounds : int
@@ -194,6 +195,7 @@ def spline_track(
     t, y = times[ok], position[ok]
     w = information[ok] / np.mean(information[ok])
     lo, hi = min(t[0], window[0]), max(t[-1], window[1])
+    knot_spacing_s = knot_spacing(t) if knot_spacing_s is None else knot_spacing_s
     inner = np.linspace(lo, hi, max(int(np.ceil((hi - lo) / knot_spacing_s)), 1) + 1)
     knots = np.concatenate([[lo] * 3, inner, [hi] * 3])
     basis = BSpline.design_matrix(t, knots, 3)
@@ -218,6 +220,19 @@ def spline_track(
         fit = gcv_fit(basis, y, w, penalty)
     adaptive = _track(knots, reweighted(basis, y, w, penalty, fit, robust_rounds), zero_times, y.size, grids)
     return replace(adaptive, uniform=uniform)
+
+
+def knot_spacing(times: np.ndarray) -> float:
+    """The knot spacing (s) for frames at ``times``: :data:`KNOTS_PER_FRAME` median frame intervals.
+
+    The median, not the mean, so that bursts of dropped frames do not coarsen the spline where
+    frames are present.
+    """
+    intervals = np.diff(np.asarray(times, dtype=float))
+    intervals = intervals[intervals > 0]
+    if intervals.size == 0:
+        raise ValueError("knot_spacing needs at least two distinct frame times")
+    return KNOTS_PER_FRAME * float(np.median(intervals))
 
 
 def zero_frames(times: np.ndarray, zero_at: float) -> np.ndarray:

@@ -15,6 +15,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +23,8 @@ import numpy as np
 from synth import CohortSpec, generate_cohort
 
 from .. import build_result, estimate_kinematics, load_bundle, read_cohort
-from ..cohort import estimate_cohort
+from ..cohort import CohortTrial, estimate_cohort
+from ..methods import get_method
 from .ceiling import cohort_ceiling
 from .truth import Truth, score
 
@@ -63,9 +65,21 @@ def bench_family(family: str, camera_hz: float, *, small: bool) -> dict[str, obj
             patients, trials = estimate_cohort(folder, method=method)
             report[f"{method}_cohort_s"] = time.perf_counter() - start
             report[method] = score(trials, truth, patients)
+            if get_method(method).fits_machine:
+                report[f"{method}_entered"] = score(on_entered_machine(trials), truth, patients)
             report[f"{method}_trial_ms"] = _per_trial_ms(folder, method)
         report["ceiling"] = cohort_ceiling(trials, truth, patients)
     return report
+
+
+def on_entered_machine(trials: list[CohortTrial]) -> list[CohortTrial]:
+    """The trials' results again on the machine their trial.json enters: a clinic without force plates."""
+    return [
+        replace(t, fitted=None, result=build_result(t.data, t.kinematics, machine=t.data.trial.machine, measured=t.measured))
+        if t.kinematics is not None
+        else t
+        for t in trials
+    ]
 
 
 def _fmt(value: float | None, width: int = 7) -> str:
@@ -83,6 +97,33 @@ def _print_trends(report: dict[str, object]) -> None:
         ):
             parts.append(f"{label} {block['increase_pct']:+5.1f} pp (r2 {block['r2']:.2f})" if block else f"{label} -")
         print(f"trend {key:22s}: " + ", ".join(parts))
+
+
+def _print_change(label: str, scored: dict[str, object]) -> None:
+    """The peak force's change against the truth (:func:`~estimation.tools.truth.change_figures`)."""
+    for which, block in (("window peak", scored), ("repeatable", scored["repeatable"])):
+        _print_change_block(f"{label}, {which}", block)
+
+
+def _print_change_block(label: str, scored: dict[str, object]) -> None:
+    change, peak = scored["change"], scored["peak_force"]
+    parts = []
+    for side in ("estimate", "plate"):
+        found = change[side]
+        if found:
+            low, high = found["slope_interval"]
+            parts.append(f"{side} slope {found['slope']:.2f} [{low:.2f}, {high:.2f}] r {found['correlation']:.2f}")
+    mdc = ", ".join(
+        f"{load} BW {m['estimate_pct']:.1f} / {m['plate_pct']:.1f} % (x{m['ratio']:.2f})"
+        for load, m in change["mdc95"].items()
+        if m["ratio"] is not None
+    )
+    trend = change["trend_error_pp"]
+    print(
+        f"change   {label:30s}: {'; '.join(parts)}; MDC95 estimate / plate {mdc}; "
+        f"trend error {'-' if trend is None else f'{trend:+.1f}'} pp; |error| {peak['mean_abs_error_pct']:.1f} %"
+        + (f", interval holds {peak['interval_coverage_pct']:.0f} %" if peak["interval_coverage_pct"] else "")
+    )
 
 
 def print_report(report: dict[str, object]) -> None:
@@ -110,6 +151,9 @@ def print_report(report: dict[str, object]) -> None:
         + (f", cohort trend {trend['increase_pct']:+.1f} pp (r2 {trend['r2']:.2f})" if trend else "")
     )
     _print_trends(report)
+    for label, key in (("paper", "paper"), ("default, fitted", "default"), ("default, entered", "default_entered")):
+        if key in report:
+            _print_change(label, report[key])
     signs = default["patient_signs"]
     if signs["right_sign_pct"] is not None:
         print(

@@ -15,8 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from ..change import change_agreement
 from ..cohort import CohortTrial
+from ..criteria import minimal_detectable_change
 from ..kinematics import trial_window
+from ..repetitions import repeatable_peak_force, repetition_table
 from ..scoring import count_error, nrmse, sensor_range
 from ..summary import TREND_LOAD_BW, TrialSummary, cohort_trends, same_load, table_one
 from ..trends import linear_trend
@@ -89,12 +92,46 @@ def truth_rows(trials: list[CohortTrial], truth: Truth, root: Path) -> list[Tria
     return rows
 
 
+def true_repeatable_peak(series: np.ndarray, window: tuple[float, float]) -> float | None:
+    """The repeatable peak (:func:`~estimation.repetitions.repeatable_peak_force`) of the true track and force."""
+    inside = (series[:, 0] >= window[0]) & (series[:, 0] <= window[1])
+    t, x, f = series[inside, 0], series[inside, 1], series[inside, 2]
+    if t.size < 4:
+        return None
+    return repeatable_peak_force(repetition_table(t, x, np.gradient(x, t), force_n=f))
+
+
+def repeatable_rows(
+    trials: list[CohortTrial], rows: list[TrialSummary], truth: Truth
+) -> tuple[list[TrialSummary], list[TrialSummary], list[tuple[float, float] | None]]:
+    """``rows`` with the repeatable peak in place of the window's: the estimate's, the plate's, and their intervals."""
+    done = [t for t in trials if t.result is not None]
+    estimated, plates, intervals = [], [], []
+    for row, trial in zip(rows, done, strict=True):
+        block = trial.result["repeatable_peak_force_n"]
+        path = str(trial.bundle.path.relative_to(truth.folder))
+        known = true_repeatable_peak(truth.series(path), trial_window(trial.data))
+        estimated.append(row._replace(peak_force_estimated_n=block["estimated"], peak_force_measured_n=known))
+        plates.append(row._replace(peak_force_estimated_n=block["measured"], peak_force_measured_n=known))
+        intervals.append(tuple(block["interval"]) if block.get("interval") else None)
+    return estimated, plates, intervals
+
+
 def peak_force_figures(rows: list[TrialSummary], intervals: list[tuple[float, float] | None]) -> dict[str, Any]:
     """Per-trial peak force against the true peak: mean |error| %, bias %, correlation, interval coverage."""
-    pairs = [(r.peak_force_estimated_n, r.peak_force_measured_n) for r in rows if r.peak_force_estimated_n]
+    pairs = [
+        (r.peak_force_estimated_n, r.peak_force_measured_n)
+        for r in rows
+        if r.peak_force_estimated_n and r.peak_force_measured_n
+    ]
     estimated, true = np.array(pairs).T
     error = estimated / true - 1.0
-    held = [lo <= r.peak_force_measured_n <= hi for r, i in zip(rows, intervals, strict=True) if i for lo, hi in [i]]
+    held = [
+        lo <= r.peak_force_measured_n <= hi
+        for r, i in zip(rows, intervals, strict=True)
+        if i and r.peak_force_measured_n
+        for lo, hi in [i]
+    ]
     return {
         "mean_abs_error_pct": 100.0 * float(np.mean(np.abs(error))),
         "bias_pct": 100.0 * float(np.mean(error)),
@@ -130,8 +167,69 @@ def patient_trend_signs(rows: list[TrialSummary], involved_leg: dict, *, min_cha
     return {"patients": counted, "right_sign_pct": 100.0 * right / counted if counted else None}
 
 
+def _series_key(row: TrialSummary) -> tuple:
+    return (row.patient, row.leg, round(float(row.load_fraction_bw), 3))
+
+
+def _mdc_pct(rows: list[TrialSummary]) -> float | None:
+    """MDC95 of the peak force over ``rows``' series, in % of their mean peak (:func:`minimal_detectable_change`)."""
+    weekly: dict[tuple, dict[int, float]] = {}
+    for r in rows:
+        if r.peak_force_estimated_n:
+            weekly.setdefault((r.patient, r.leg), {})[r.week] = r.peak_force_estimated_n
+    change = minimal_detectable_change([[weeks[w] for w in sorted(weeks)] for weeks in weekly.values()])
+    values = [v for weeks in weekly.values() for v in weeks.values()]
+    return 100.0 * change.mdc95 / float(np.mean(values)) if change else None
+
+
+def change_figures(
+    rows: list[TrialSummary], plate_rows: list[TrialSummary], involved_leg: dict
+) -> dict[str, Any]:
+    """The peak force's change against the truth: what a progress chart rests on.
+
+    ``rows`` carry the estimate and ``plate_rows`` the plate's own peak, each beside the true peak
+    (``peak_force_measured_n``). Returns the within-series change slope, its 95 % interval and the
+    change correlation (:func:`~estimation.change.change_agreement`, series of one patient, leg and
+    load with three tests or more); per load, the MDC95 of the estimate and of the plate on the
+    same stable legs (the controls' and the ACLR patients' uninvolved ones), in % of the mean peak;
+    and the cohort's peak-force trend less the true trend, in points.
+    """
+
+    def agreement(sample: list[TrialSummary]) -> dict[str, Any] | None:
+        found = change_agreement(
+            [r.peak_force_estimated_n or np.nan for r in sample],
+            [r.peak_force_measured_n or np.nan for r in sample],
+            [_series_key(r) for r in sample],
+        )
+        if found is None:
+            return None
+        return {
+            "slope": found.slope,
+            "slope_interval": list(found.slope_interval),
+            "correlation": found.correlation,
+            "series": found.series,
+        }
+
+    stable = [r for r in rows if involved_leg.get(r.patient) != r.leg]
+    stable_plates = [r for r in plate_rows if involved_leg.get(r.patient) != r.leg]
+    mdc = {}
+    for load in sorted({round(float(r.load_fraction_bw), 3) for r in stable}):
+        estimate = _mdc_pct([r for r in stable if same_load(r.load_fraction_bw, load)])
+        plate = _mdc_pct([r for r in stable_plates if same_load(r.load_fraction_bw, load)])
+        ratio = estimate / plate if estimate is not None and plate else None
+        mdc[f"{load:g}"] = {"estimate_pct": estimate, "plate_pct": plate, "ratio": ratio}
+    trend = cohort_trends(rows, involved_leg)["peak_force_normalized"]
+    known = trend["estimated"] and trend["measured"]
+    return {
+        "estimate": agreement(rows),
+        "plate": agreement(plate_rows),
+        "mdc95": mdc,
+        "trend_error_pp": trend["estimated"]["increase_pct"] - trend["measured"]["increase_pct"] if known else None,
+    }
+
+
 def score(trials: list[CohortTrial], truth: Truth, patients: list[dict]) -> dict[str, Any]:
-    """Table I, peak force and the trends of one method's run, all against the truth."""
+    """Table I, peak force, its change and the trends of one method's run, all against the truth."""
     rows = truth_rows(trials, truth, truth.folder)
     involved = {p["id"]: p["involved_leg"] for p in patients if p.get("group") == "aclr"}
     done = [t for t in trials if t.result is not None]
@@ -148,6 +246,19 @@ def score(trials: list[CohortTrial], truth: Truth, patients: list[dict]) -> dict
         "trends": cohort_trends(rows, involved),
         "trends_measured": cohort_trends(measured_rows, involved),
         "patient_signs": patient_trend_signs(rows, involved),
+        "change": change_figures(rows, measured_rows, involved),
+        "repeatable": _repeatable_figures(trials, rows, truth, involved),
+    }
+
+
+def _repeatable_figures(
+    trials: list[CohortTrial], rows: list[TrialSummary], truth: Truth, involved: dict
+) -> dict[str, Any]:
+    """The repeatable peak against the true repeatable peak: per trial and its change."""
+    estimated, plates, intervals = repeatable_rows(trials, rows, truth)
+    return {
+        "peak_force": peak_force_figures(estimated, intervals),
+        "change": change_figures(estimated, plates, involved),
     }
 
 
