@@ -310,7 +310,8 @@ def repeatable_peaks(sample: Instrumented, machine: Machine) -> tuple[float | No
     track = sample.track
     reps = repetition_table(track.time_s, track.smoothed_m, track.velocity_mps, force_n=_force(sample, machine))
     if track.fine is not None:
-        for rep, peak in zip(reps, repetition_peaks_on(reps, track.fine.time_s, _force(sample, machine, track.fine))):
+        fine_peaks = repetition_peaks_on(reps, track.fine.time_s, _force(sample, machine, track.fine))
+        for rep, peak in zip(reps, fine_peaks, strict=True):
             rep.peak_force_n = peak
     x = sample.displacement_m
     plate = None

@@ -206,9 +206,7 @@ def _flag(
             left.flags.append("break")
 
 
-def repetition_peaks_on(
-    reps: list[Repetition], time_s: np.ndarray, force_n: np.ndarray
-) -> list[float | None]:
+def repetition_peaks_on(reps: list[Repetition], time_s: np.ndarray, force_n: np.ndarray) -> list[float | None]:
     """Each repetition's largest finite force of ``force_n`` (at ``time_s``) between its start and end.
 
     The per-repetition table reads its peaks on the track's output grid; a finer grid of the same

@@ -72,14 +72,13 @@ def bench_family(family: str, camera_hz: float, *, small: bool) -> dict[str, obj
     return report
 
 
+def _entered_result(trial: CohortTrial) -> dict[str, object]:
+    return build_result(trial.data, trial.kinematics, machine=trial.data.trial.machine, measured=trial.measured)
+
+
 def on_entered_machine(trials: list[CohortTrial]) -> list[CohortTrial]:
     """The trials' results again on the machine their trial.json enters: a clinic without force plates."""
-    return [
-        replace(t, fitted=None, result=build_result(t.data, t.kinematics, machine=t.data.trial.machine, measured=t.measured))
-        if t.kinematics is not None
-        else t
-        for t in trials
-    ]
+    return [replace(t, fitted=None, result=_entered_result(t)) if t.kinematics is not None else t for t in trials]
 
 
 def _fmt(value: float | None, width: int = 7) -> str:

@@ -182,9 +182,7 @@ def _mdc_pct(rows: list[TrialSummary]) -> float | None:
     return 100.0 * change.mdc95 / float(np.mean(values)) if change else None
 
 
-def change_figures(
-    rows: list[TrialSummary], plate_rows: list[TrialSummary], involved_leg: dict
-) -> dict[str, Any]:
+def change_figures(rows: list[TrialSummary], plate_rows: list[TrialSummary], involved_leg: dict) -> dict[str, Any]:
     """The peak force's change against the truth: what a progress chart rests on.
 
     ``rows`` carry the estimate and ``plate_rows`` the plate's own peak, each beside the true peak
