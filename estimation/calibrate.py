@@ -25,13 +25,8 @@ From the trials that carry an encoder and a force plate, for each patient, using
    ``peak_interval_log``, the 95 % prediction interval (:func:`estimation.predictive.prediction_interval`) of
    ``log(measured / estimated)`` where each trial's estimate comes from the model fitted without
    its own patient: the interval of a trial's peak, calibrated as the model is used, on a patient
-   it never saw. The fit's own residuals are smaller than a new patient's by what the seven
-   coefficients absorb, and their 2.5 and 97.5 % quantiles (the interval until 2026-12-18) held
-   the truth in only 78-86 % of the trials of five-patient cohorts (docs/methods.md). A gain
-   alone on the largest estimated force amplified its spread with the push speed (held-out
-   family: a cohort peak-force increase of +27.5 points against a true +15.5); an offset and a
-   gain read +15.7; the model with the phases and speeds +15.3, with the bias down from 1.9 to
-   1.2 % and the correlation up from 0.78 to 0.83 (in-sample on the 505-test cohort).
+   it never saw (docs/methods.md gives the figures);
+4. ``repeatable_peak_model``: the repeatable peak's calibration curve (:mod:`estimation.repeatable_peak`).
 """
 
 from __future__ import annotations
@@ -46,7 +41,7 @@ from .force import FitSample, NormalEquations, machine_force, normal_equations, 
 from .machine import Machine
 from .predictive import leave_one_group_out, prediction_interval, weighted_lstsq
 from .rail_depth import RailDepth, depth_gain, depth_prior
-from .repetitions import repeatable_peak_force, repetition_peaks_on, repetition_table
+from .repeatable_peak import calibrate_repeatable, repeatable_peaks
 from .scoring import nrmse
 from .smoothing import Track
 
@@ -58,9 +53,8 @@ FIT_SCREEN_NRMSE = 0.5
 DELAY_GRID_S = np.arange(-100, 101) * 0.005
 #: Residuals (as a share of a trial's encoder variance) within this of the least count as a tie.
 DELAY_TIE = 1e-9
-#: The spline's second derivative is poorly held by data in its outermost knot spans: the peak
-#: is looked for this far inside the window (two to three knot spacings of the default smoother;
-#: at 0.3 s the tuning family's peaks read the same to the printed digit).
+#: How far inside the window the peak is looked for (s): the spline's second derivative is poorly
+#: held by data in its outermost knot spans.
 PEAK_EDGE_S = 0.4
 
 
@@ -301,75 +295,12 @@ def _fit_others(others: list[Instrumented], lag: float, lead: float) -> Machine 
     return machine
 
 
-def repeatable_peaks(sample: Instrumented, machine: Machine) -> tuple[float | None, float | None]:
-    """The camera's and the plate's repeatable peak of one instrumented trial (:func:`repeatable_peak_force`).
-
-    The camera's repetitions are found on its track and their peaks read on its ``fine`` twin,
-    as the result document reads them; the plate's on the encoder's track, as the machine counts.
-    """
-    track = sample.track
-    reps = repetition_table(track.time_s, track.smoothed_m, track.velocity_mps, force_n=_force(sample, machine))
-    if track.fine is not None:
-        fine_peaks = repetition_peaks_on(reps, track.fine.time_s, _force(sample, machine, track.fine))
-        for rep, peak in zip(reps, fine_peaks, strict=True):
-            rep.peak_force_n = peak
-    x = sample.displacement_m
-    plate = None
-    if np.all(np.isfinite(x)) and np.all(np.isfinite(sample.force_n)):
-        plate_reps = repetition_table(track.time_s, x, np.gradient(x, track.time_s), force_n=sample.force_n)
-        plate = repeatable_peak_force(plate_reps)
-    return repeatable_peak_force(reps), plate
-
-
-def repeatable_dynamic(camera_dynamic_n: float, model: tuple[float, float]) -> float:
-    """The plate's dynamic repeatable peak read off the camera's by the measurement model ``(a, b)``.
-
-    The model states the camera's dynamic part as ``exp(a) plate^b``; the inverse is
-    ``exp((log camera - a) / b)``.
-    """
-    a, b = model
-    return float(np.exp((np.log(camera_dynamic_n) - a) / b))
-
-
 def _repeatable_terms(others: list[Instrumented], machine: Machine) -> tuple[tuple, tuple | None] | None:
-    """The repeatable peak's measurement model over ``others`` and the 95 % prediction interval of its log ratio.
-
-    The model is the camera's dynamic part (its repeatable peak above the force at rest) as a power
-    of the plate's, ``log camera = a + b log plate``, fitted by least squares in that direction (the
-    plate's error is small beside the camera's) and inverted (:func:`repeatable_dynamic`): a
-    calibration curve, the same for every trial. The smoother attenuates a push's acceleration,
-    the more the faster the push, so ``b < 1``; the inverse reads a change at full size where a
-    regression of the plate on the camera would shrink every week towards the cohort's usual value
-    (regression dilution), and a gain alone would leave it short by ``b``. The interval is
-    :func:`~estimation.predictive.prediction_interval` of ``log(plate / calibrated)``, each trial
-    calibrated by the model fitted without its own patient.
-    """
+    """The repeatable peak's calibration curve over ``others`` (:func:`.repeatable_peak.calibrate_repeatable`)."""
     rows = []
     for sample in others:
         camera, plate = repeatable_peaks(sample, machine)
-        rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)
-        if camera is not None and plate is not None and camera > rest and plate > rest:
-            rows.append((sample.patient, rest, np.log(camera - rest), np.log(plate - rest)))
-    if len(rows) < 5:
-        return None
-    groups = np.array([r[0] for r in rows])
-    rest, camera, plate = (np.array([r[k] for r in rows]) for k in (1, 2, 3))
-
-    def fitted(keep: np.ndarray) -> tuple[float, float] | None:
-        spread = np.var(plate[keep])
-        if keep.sum() < 3 or spread <= 0:
-            return None
-        b = float(np.mean((plate[keep] - plate[keep].mean()) * (camera[keep] - camera[keep].mean())) / spread)
-        return (float(camera[keep].mean() - b * plate[keep].mean()), b) if b > 0 else None
-
-    model = fitted(np.ones(groups.size, dtype=bool))
-    if model is None:
-        return None
-    residual = []
-    for k, group in enumerate(groups):
-        unseen = fitted(groups != group)
-        if unseen is not None:
-            dynamic = repeatable_dynamic(float(np.exp(camera[k])), unseen)
-            residual.append(np.log((rest[k] + np.exp(plate[k])) / (rest[k] + dynamic)))
-    residual = np.asarray(residual)
-    return model, prediction_interval(residual) if residual.size >= 5 else None
+        rows.append(
+            (sample.patient, force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg), camera, plate)
+        )
+    return calibrate_repeatable(rows)

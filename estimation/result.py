@@ -13,13 +13,14 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .calibrate import force_at_rest, interior_peak, peak_features, repeatable_dynamic
+from .calibrate import force_at_rest, interior_peak, peak_features
 from .io import TrialData
 from .kinematics import Kinematics, trial_window
 from .machine import Machine
 from .methods import get_method
 from .rail_depth import depth_gain
-from .repetitions import count_repetitions, repeatable_peak_force, repetition_peaks_on, repetition_table
+from .repeatable_peak import repeatable_peak_block
+from .repetitions import count_repetitions, repetition_peaks_on, repetition_table
 from .scoring import (
     count_error,
     encoder_displacement,
@@ -142,46 +143,13 @@ def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: M
         return {"estimated": interior_peak(time_s, read, get_method(kin.method).peak_edge_s)}
     rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
     features = peak_features(kin.track, rest, force_of=force_of)
-    # A fit stored before the uniform track's peaks joined the model (December 2026) has five
-    # coefficients, on the first five features: it applies to those until the machine is re-fitted.
+    # A fit stored with five coefficients applies to the first five features until it is re-fitted.
     model = np.asarray(machine.peak_model)
     peak = float(rest + features[: model.size] @ model)
     block: dict[str, Any] = {"estimated": peak}
     if machine.peak_interval_log is not None:
         low, high = machine.peak_interval_log
         block["interval"] = [peak * math.exp(low), peak * math.exp(high)]
-    return block
-
-
-def _rest(data: TrialData, machine: Machine) -> float | None:
-    """The complete model's plate force with the sled still, where the trial gives both masses."""
-    trial = data.trial
-    if trial.patient_mass_kg is None or trial.weight_mass_kg is None:
-        return None
-    return force_at_rest(machine, trial.patient_mass_kg, trial.weight_mass_kg)
-
-
-def _repeatable_peak(
-    repetitions: list[dict[str, Any]], measured: list[dict[str, Any]] | None, machine: Machine, rest_n: float | None
-) -> dict[str, Any]:
-    """The repeatable peak (:func:`~estimation.repetitions.repeatable_peak_force`) of the estimate and the plate.
-
-    Where the machine is calibrated, the estimate's dynamic part (above the force at rest
-    ``rest_n``) is read through ``machine.repeatable_peak_model``, one calibration curve for every trial, so that a
-    week's change is read at full size, and carries the 95 % interval
-    ``machine.repeatable_peak_interval_log`` (:mod:`estimation.calibrate`).
-    """
-    estimated = repeatable_peak_force(repetitions)
-    block: dict[str, Any] = {"measured": repeatable_peak_force(measured) if measured else None}
-    if estimated is None or rest_n is None or machine.repeatable_peak_model is None:
-        return {"estimated": estimated} | block
-    if estimated <= rest_n:
-        return {"estimated": estimated} | block
-    estimated = rest_n + repeatable_dynamic(estimated - rest_n, machine.repeatable_peak_model)
-    block["estimated"] = estimated
-    if machine.repeatable_peak_interval_log is not None:
-        low, high = machine.repeatable_peak_interval_log
-        block["interval"] = [estimated * math.exp(low), estimated * math.exp(high)]
     return block
 
 
@@ -231,8 +199,7 @@ def _repetitions(
             near = (np.abs(frame_times - peak_time) <= 0.3) & np.isfinite(angles)
             if near.any():
                 # The second largest angle near full extension: two frames must agree, so one
-                # mis-detected knee does not flag (seed-2018 cohort: 16 of 20 hyper-extended
-                # trials flagged, none of 485 others; the median found 12, the maximum gave 39 false flags).
+                # mis-detected knee does not flag.
                 rep.knee_angle_deg = float(np.sort(angles[near])[-2] if near.sum() > 1 else angles[near][0])
                 if rep.knee_angle_deg > HYPEREXTENSION_DEG:
                     rep.flags.append("hyperextension")
@@ -300,6 +267,7 @@ def build_result(
         else None
     )
     repetitions = _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg, fine_force)
+    rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg) if force is not None else None
     repetitions_measured = _measured_repetitions(track, measured, machine, kin.frame_times)
     result = {
         "format": RESULT_FORMAT,
@@ -321,7 +289,7 @@ def build_result(
             "incomplete": sum(not r["counted"] for r in repetitions),
         },
         "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
-        "repeatable_peak_force_n": _repeatable_peak(repetitions, repetitions_measured, machine, _rest(data, machine)),
+        "repeatable_peak_force_n": repeatable_peak_block(repetitions, repetitions_measured, machine, rest_n=rest),
         "clock_offset_s": measured.clock_offset_s if measured else None,
         "accuracy": _accuracy(kin, force, measured, reps_est, reps_meas),
         "quality": _quality(kin, data, depth),

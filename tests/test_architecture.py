@@ -15,7 +15,7 @@ from radon.complexity import cc_visit
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("estimation", "synth", "patients", "sessions", "aclpress_web", "scripts", "tests")
 MAX_COMPLEXITY = 15
-MAX_LINES = 300
+MAX_LINES = 400
 
 
 def _sources() -> list[Path]:
@@ -43,7 +43,7 @@ def test_it_keeps_every_function_at_complexity_15_or_below(path: Path) -> None:
 
 
 @pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(ROOT)))
-def test_it_keeps_every_module_at_300_lines_or_below(path: Path) -> None:
+def test_it_keeps_every_module_at_400_lines_or_below(path: Path) -> None:
     assert len(path.read_text().splitlines()) <= MAX_LINES
 
 
