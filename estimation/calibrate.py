@@ -299,8 +299,8 @@ def _repeatable_terms(others: list[Instrumented], machine: Machine) -> tuple[tup
     """The repeatable peak's calibration curve over ``others`` (:func:`.repeatable_peak.calibrate_repeatable`)."""
     rows = []
     for sample in others:
-        camera, plate = repeatable_peaks(sample, machine)
-        rows.append(
-            (sample.patient, force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg), camera, plate)
-        )
+        rest = force_at_rest(machine, sample.patient_mass_kg, sample.weight_mass_kg)
+        force_of = partial(_force, sample, machine)
+        peaks = repeatable_peaks(sample.track, sample.displacement_m, sample.force_n, force_of=force_of)
+        rows.append((sample.patient, rest, *peaks))
     return calibrate_repeatable(rows)
