@@ -28,6 +28,13 @@ class DetectableChange:
     mdc95: float
     subjects: int
     differences: int
+    #: The mean of the values it rests on: ``mdc95 / mean`` is the MDC95 as a share of the value.
+    mean: float | None = None
+
+    @property
+    def relative_mdc95(self) -> float | None:
+        """MDC95 over the mean value (``None`` where the mean is not positive)."""
+        return self.mdc95 / self.mean if self.mean and self.mean > 0 else None
 
 
 def limb_symmetry_index(involved: float | None, uninvolved: float | None) -> float | None:
@@ -57,11 +64,12 @@ def minimal_detectable_change(series: Iterable[Sequence[float]]) -> DetectableCh
     ``Var(d) = 2 SEM^2``; pooling over subjects with ``N - k`` degrees of freedom (``N``
     differences of ``k`` subjects) gives ``SEM^2 = sum (d - mean_i d)^2 / (2 (N - k))``.
     """
-    squares, count, subjects = 0.0, 0, 0
+    squares, count, subjects, total, tests = 0.0, 0, 0, 0.0, 0
     for values in series:
         values = [float(v) for v in values if v is not None and math.isfinite(float(v))]
         if len(values) < 3:
             continue  # two differences at least, or the subject's mean difference eats the one there is
+        total, tests = total + sum(values), tests + len(values)
         differences = [b - a for a, b in itertools.pairwise(values)]
         mean = sum(differences) / len(differences)
         squares += sum((d - mean) ** 2 for d in differences)
@@ -70,4 +78,6 @@ def minimal_detectable_change(series: Iterable[Sequence[float]]) -> DetectableCh
     if count - subjects < 2:
         return None
     sem = math.sqrt(squares / (2.0 * (count - subjects)))
-    return DetectableChange(sem=sem, mdc95=Z95 * math.sqrt(2.0) * sem, subjects=subjects, differences=count)
+    return DetectableChange(
+        sem=sem, mdc95=Z95 * math.sqrt(2.0) * sem, subjects=subjects, differences=count, mean=total / tests
+    )

@@ -1,9 +1,10 @@
 """A patient's return-to-sport criteria and the clinic's minimal detectable changes, for the patient page.
 
-Both read the estimated summary columns at 50 % body weight (the programme's reference load):
-what a clinic without an instrumented machine has. The MDC95 of each metric comes from the
+The criteria read the estimated summary columns at 50 % body weight (the programme's reference
+load): what a clinic without an instrumented machine has. The MDC95 of each metric comes from the
 clinic's own stable legs, the controls' two and the ACLR patients' uninvolved one, week to week
-(:func:`estimation.minimal_detectable_change`).
+(:func:`estimation.minimal_detectable_change`), at one load (a load's tests are not pooled with
+another's), for the estimate and, where the clinic's trials carry a plate, for the plate beside it.
 """
 
 from __future__ import annotations
@@ -12,46 +13,85 @@ from collections import defaultdict
 
 from django.core.cache import cache
 
-from estimation import DetectableChange, limb_symmetry_index, minimal_detectable_change
+from estimation import TREND_LOAD_BW, DetectableChange, limb_symmetry_index, minimal_detectable_change
 from patients.models import Patient
 
-from .progress import done_at_reference_load, inputs_key
+from .progress import done_at_load, done_at_reference_load, inputs_key
 
 METRICS = {"reps": "current_run__reps_estimated", "peak_force_n": "current_run__peak_force_estimated_n"}
+#: Each metric's estimate and plate columns, for the MDC95 of both (``<metric>_plate``).
+MDC_COLUMNS = {
+    "reps": ("current_run__reps_estimated", "current_run__reps_measured"),
+    "peak_force_n": ("current_run__peak_force_estimated_n", "current_run__peak_force_measured_n"),
+    "repeatable_peak_n": ("current_run__repeatable_peak_estimated_n", "current_run__repeatable_peak_measured_n"),
+}
+#: Which peak each MDC95 key belongs to (``sessions.progress.PEAKS``).
+PEAK_METRICS = {"window": "peak_force_n", "repeatable": "repeatable_peak_n"}
 
 
-def detectable_changes(clinic_ids: list[int]) -> dict[str, DetectableChange | None]:
-    """MDC95 per metric from the clinics' stable legs (cached on the clinics' inputs key)."""
-    key = "detectable-changes:" + inputs_key(clinic_ids)
+def detectable_changes(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> dict[str, DetectableChange | None]:
+    """MDC95 per metric at ``load`` from the clinics' stable legs, estimate and plate (cached on the inputs key).
+
+    Keys: each of :data:`MDC_COLUMNS` for the estimate, and the same with ``_plate`` for the
+    plate's own (``None`` where the clinic's stable legs carry no plate, or too few repeated tests).
+    """
+    key = f"detectable-changes:{load:g}:" + inputs_key(clinic_ids)
     found = cache.get(key)
     if found is None:
-        rows = done_at_reference_load(session__patient__clinic__in=clinic_ids).values_list(
+        columns = [column for pair in MDC_COLUMNS.values() for column in pair]
+        rows = done_at_load(load, session__patient__clinic__in=clinic_ids).values_list(
             "session__patient_id",
             "session__patient__group",
             "session__patient__involved_leg",
             "leg",
             "session__week",
-            *METRICS.values(),
+            *columns,
         )
         weekly: dict[tuple[int, str], dict[int, tuple]] = defaultdict(dict)
         for patient, group, involved, leg, week, *values in rows:
             if group == "control" or (involved and leg != involved):
                 weekly[(patient, leg)][week] = values  # the last processed trial of a week counts
-        found = {
-            metric: minimal_detectable_change([[weeks[w][k] for w in sorted(weeks)] for weeks in weekly.values()])
-            for k, metric in enumerate(METRICS)
-        }
+        found = {}
+        for k, metric in enumerate(MDC_COLUMNS):
+            for side, offset in (("", 0), ("_plate", 1)):
+                index = 2 * k + offset
+                series = [[weeks[w][index] for w in sorted(weeks)] for weeks in weekly.values()]
+                found[metric + side] = minimal_detectable_change(series)
         cache.set(key, found, timeout=24 * 3600)
     return found
 
 
-def patient_criteria(patient: Patient, threshold: float) -> dict[str, dict] | None:
-    """Per metric: the latest LSI and its week, and the first week it met ``threshold`` (ACLR patients only)."""
+def default_peak(changes: dict[str, DetectableChange | None]) -> str:
+    """The peak a chart shows unless the therapist chooses: the one whose MDC95 is the lower relative to the plate's.
+
+    Where the clinic's stable legs carry plates for both peaks, the ratio of the estimate's MDC95
+    to the plate's decides; else the estimate's MDC95 as a share of its value; else the repeatable
+    peak (the benchmark's: ``docs/methods.md``, change).
+    """
+    ratios, shares = {}, {}
+    for peak, metric in PEAK_METRICS.items():
+        estimate, plate = changes.get(metric), changes.get(metric + "_plate")
+        if estimate is not None and plate is not None and plate.mdc95 > 0:
+            ratios[peak] = estimate.mdc95 / plate.mdc95
+        if estimate is not None and estimate.relative_mdc95 is not None:
+            shares[peak] = estimate.relative_mdc95
+    for scores in (ratios, shares):
+        if len(scores) == len(PEAK_METRICS):
+            return min(scores, key=scores.get)
+    return "repeatable"
+
+
+def patient_criteria(patient: Patient, threshold: float, *, peak: str = "window") -> dict[str, dict] | None:
+    """Per metric: the latest LSI and its week, and the first week it met ``threshold`` (ACLR patients only).
+
+    ``peak_force_n`` is the peak ``peak`` names (:data:`PEAK_METRICS`).
+    """
     if patient.group != "aclr" or not patient.involved_leg:
         return None
+    columns = {**METRICS, "peak_force_n": MDC_COLUMNS[PEAK_METRICS[peak]][0]}
     weekly: dict[int, dict[str, tuple]] = defaultdict(dict)
     for week, leg, *values in done_at_reference_load(session__patient=patient).values_list(
-        "session__week", "leg", *METRICS.values()
+        "session__week", "leg", *columns.values()
     ):
         weekly[week][leg] = values
     uninvolved = "right" if patient.involved_leg == "left" else "left"

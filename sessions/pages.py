@@ -14,11 +14,11 @@ from estimation import DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
-from .criteria import detectable_changes, patient_criteria
+from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria
 from .exports import csv_response
 from .glance import Glance, glance_cells, patient_glances, weeks_since
 from .models import Trial
-from .progress import DEFAULT_LOAD, cached_cohort_summary, inputs_key, parse_load, patient_progress
+from .progress import DEFAULT_LOAD, PEAKS, cached_cohort_summary, inputs_key, parse_load, patient_progress
 
 
 @login_required
@@ -129,6 +129,11 @@ def _dated(criteria: dict | None, sessions) -> dict | None:
     return criteria
 
 
+#: The peak force chart's title for each peak (``sessions.progress.PEAKS``).
+PEAK_TITLES = {
+    "window": "Peak force (the paper's: largest in the set), normalised",
+    "repeatable": "Repeatable peak force (median of the repetitions), normalised",
+}
 #: The charted trends a page reads out where they cannot be told from no change.
 _TREND_NAMES = {"reps_normalized": "repetitions", "peak_force_normalized": "peak force"}
 
@@ -156,18 +161,23 @@ def patient_detail(request, pk: int):
     except ValueError:
         load = DEFAULT_LOAD
     leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
-    progress = patient_progress(patient, load=load, leg=leg)
+    changes = detectable_changes([patient.clinic_id], load=load)
+    peak = request.GET.get("peak") if request.GET.get("peak") in PEAKS else default_peak(changes)
+    progress = patient_progress(patient, load=load, leg=leg, peak=peak)
     AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
     sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")
     threshold = patient.clinic.symmetry_threshold_pct
     weeks, trend = progress["weeks"], progress["trend"]
-    changes = detectable_changes([patient.clinic_id])
+    peak_change = changes[PEAK_METRICS[peak]]
     context = {
         "patient": patient,
         "progress": progress,
-        "rows": _weekly_rows(patient, progress, sessions, changes["peak_force_n"]),
-        "criteria": _dated(patient_criteria(patient, threshold), sessions),
+        "rows": _weekly_rows(patient, progress, sessions, peak_change),
+        "criteria": _dated(patient_criteria(patient, threshold, peak=peak), sessions),
         "changes": changes,
+        "peak": peak,
+        "peak_change": peak_change,
+        "peak_plate_change": changes[PEAK_METRICS[peak] + "_plate"],
         "sessions": sessions,
         "load": load,
         "leg": progress["leg"],
@@ -182,8 +192,8 @@ def patient_detail(request, pk: int):
                     weeks,
                     trend,
                     "peak_force_normalized",
-                    "Peak force, normalised",
-                    mdc95=_mdc(changes["peak_force_n"]),
+                    PEAK_TITLES[peak],
+                    mdc95=_mdc(peak_change),
                 )
             ),
             "chart-symmetry": to_json(symmetry_figure(weeks, threshold)),

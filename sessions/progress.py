@@ -39,6 +39,18 @@ _COLUMNS = {
 }
 _ACCURACY = ("displacement_nrmse", "force_nrmse", "reps_error")
 _INTERVAL = ("peak_force_low_n", "peak_force_high_n")
+#: The two peak forces a progress document can chart, as the columns that take the peak fields'
+#: place: the paper's (the largest force of the window) and the repeatable one (the median of the
+#: counted repetitions' peaks: ``estimation.repeatable_peak``).
+PEAKS = {
+    "window": {},
+    "repeatable": {
+        "peak_force_estimated_n": "current_run__repeatable_peak_estimated_n",
+        "peak_force_measured_n": "current_run__repeatable_peak_measured_n",
+        "peak_force_low_n": "current_run__repeatable_peak_low_n",
+        "peak_force_high_n": "current_run__repeatable_peak_high_n",
+    },
+}
 
 
 def _done(**filters):
@@ -51,16 +63,29 @@ def done_at_reference_load(**filters):
     The patient list's glances and the patient page's criteria read these; of several trials of one
     week and leg, the last processed comes last.
     """
-    near = {"load_fraction_bw__gt": TREND_LOAD_BW - 1e-6, "load_fraction_bw__lt": TREND_LOAD_BW + 1e-6}
+    return done_at_load(TREND_LOAD_BW, **filters)
+
+
+def done_at_load(load: float, **filters):
+    """Processed trials of current patients at ``load`` (a fraction of body weight), in week and processing order."""
+    near = {"load_fraction_bw__gt": load - 1e-6, "load_fraction_bw__lt": load + 1e-6}
     return _done(session__patient__archived_at=None, **near, **filters).order_by("session__week", "processed_at")
 
 
-def _summaries(queryset, *, leave_out: tuple[str, ...] = ()) -> list[TrialSummary]:
-    """One row per trial, reading only the columns its document needs."""
-    fields = [f for f in _COLUMNS if f not in leave_out]
+def _summaries(queryset, *, leave_out: tuple[str, ...] = (), peak: str = "window") -> list[TrialSummary]:
+    """One row per trial, reading only the columns its document needs; the peak fields from ``peak``'s columns."""
+    columns = _COLUMNS | PEAKS[peak]
+    fields = [f for f in columns if f not in leave_out]
     return [
-        TrialSummary(**dict(zip(fields, row, strict=True))) for row in queryset.values_list(*map(_COLUMNS.get, fields))
+        TrialSummary(**dict(zip(fields, row, strict=True))) for row in queryset.values_list(*map(columns.get, fields))
     ]
+
+
+def parse_peak(text: str | None) -> str | None:
+    """A ``?peak=`` value: ``window`` or ``repeatable``; absent means ``None`` (the clinic's default)."""
+    if text is None or text in PEAKS:
+        return text
+    raise ValueError(f"must be one of {', '.join(PEAKS)}, got {text!r}")
 
 
 def parse_load(text: str | None) -> float:
@@ -76,16 +101,24 @@ def parse_load(text: str | None) -> float:
     return load
 
 
-def patient_progress(patient: Patient, *, load: float = 0.5, leg: str | None = None) -> dict[str, Any]:
-    """The progress document of the REST contract for one patient, load and leg."""
+def patient_progress(
+    patient: Patient, *, load: float = 0.5, leg: str | None = None, peak: str = "window"
+) -> dict[str, Any]:
+    """The progress document of the REST contract for one patient, load and leg.
+
+    ``peak`` chooses which peak force fills ``peak_force_n`` and its trend (:data:`PEAKS`); the
+    document says which in its optional ``peak`` field.
+    """
     leg = leg or patient.involved_leg or "left"
-    rows = _summaries(_done(session__patient=patient).order_by("session__week", "processed_at"), leave_out=_ACCURACY)
+    queryset = _done(session__patient=patient).order_by("session__week", "processed_at")
+    rows = _summaries(queryset, leave_out=_ACCURACY, peak=peak)
     weeks, trend = patient_weeks(rows, leg=leg, load=load)
     return {
         "patient": patient.pk,
         "involved_leg": patient.involved_leg,
         "leg": leg,
         "load_fraction_bw": load,
+        "peak": peak,
         "weeks": weeks,
         "trend": trend,
     }

@@ -25,7 +25,7 @@ from reportlab.platypus import Paragraph, SimpleDocTemplate, Spacer, Table, Tabl
 from estimation import trend_text
 from patients.models import Patient
 
-from .criteria import detectable_changes, patient_criteria
+from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria
 from .progress import DEFAULT_LOAD, patient_progress
 
 CHARTS = {"reps_normalized": "Repetitions, normalised", "peak_force_normalized": "Peak force, normalised"}
@@ -155,13 +155,14 @@ def _session_table(weeks: list[dict], dates: dict[int, str]) -> Table:
     return table
 
 
-def _criteria_lines(patient: Patient, dates: dict[int, str]) -> list[str]:
+def _criteria_lines(patient: Patient, dates: dict[int, str], peak: str) -> list[str]:
     threshold = patient.clinic.symmetry_threshold_pct
-    criteria = patient_criteria(patient, threshold)
+    criteria = patient_criteria(patient, threshold, peak=peak)
     changes = detectable_changes([patient.clinic_id])
     lines = []
-    for metric, label, unit in (("reps", "Repetitions", "repetitions"), ("peak_force_n", "Peak force", "N")):
-        change = changes[metric]
+    peak_label = "Repeatable peak force" if peak == "repeatable" else "Peak force (largest in the set)"
+    for metric, label, unit in (("reps", "Repetitions", "repetitions"), ("peak_force_n", peak_label, "N")):
+        change = changes[PEAK_METRICS[peak] if metric == "peak_force_n" else metric]
         mdc = f"MDC95 {change.mdc95:.3g} {unit} ({change.subjects} legs)" if change else "MDC95 not yet available"
         if criteria is None:
             lines.append(f"{label}: {mdc}.")
@@ -184,7 +185,8 @@ def _criteria_lines(patient: Patient, dates: dict[int, str]) -> list[str]:
 
 def progress_report(patient: Patient) -> bytes:
     """The PDF bytes of one patient's report at 50 % body weight on the involved leg."""
-    progress = patient_progress(patient, load=DEFAULT_LOAD)
+    peak = default_peak(detectable_changes([patient.clinic_id]))
+    progress = patient_progress(patient, load=DEFAULT_LOAD, peak=peak)
     sessions = list(patient.sessions.order_by("week", "date"))
     dates = {s.week: s.date.isoformat() for s in sessions}
     styles = getSampleStyleSheet()
@@ -200,7 +202,7 @@ def progress_report(patient: Patient) -> bytes:
     story = [Paragraph(escape(f"Leg-press progress report: patient {patient.code}"), styles["Title"])]
     story += [Paragraph(escape(line), body) for line in facts]
     story += [Spacer(1, 4 * mm), Paragraph("Return-to-sport criteria", styles["Heading2"])]
-    story += [Paragraph(line, body) for line in _criteria_lines(patient, dates)]
+    story += [Paragraph(line, body) for line in _criteria_lines(patient, dates, peak)]
     story += [Paragraph(HOW["criteria"], small), Paragraph("Progress", styles["Heading2"])]
     for key, title in (
         ("reps_normalized", "Repetitions, normalised"),

@@ -187,7 +187,7 @@ def test_a_calibrated_peaks_interval_reaches_the_progress_document_and_its_chart
     # Normalised by the best week's estimate (2000 N): the interval divides alike.
     assert weeks[0]["peak_force_normalized"]["interval"] == pytest.approx([0.45, 0.575], rel=1e-12)
     client.force_login(clinic_world["owner"])
-    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    page = client.get(f"/patients/{patient.pk}/?peak=window").content.decode()
     assert '"error_y"' in page and '"arrayminus"' in page
 
 
@@ -222,7 +222,7 @@ def test_the_patient_page_gives_the_criteria_and_the_clinics_mdc(clinic_world, c
         for leg in ("left", "right"):
             _trial(control, week, leg, 0.5, (10, 10), (right_peaks[week - 1], right_peaks[week - 1]))
     client.force_login(clinic_world["owner"])
-    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    page = client.get(f"/patients/{patient.pk}/?peak=window").content.decode()
     assert "Return-to-sport criteria" in page
     assert '<span class="lsi meets">98 %</span> (week 4)' in page  # 980 / 1000 N
     assert '<span class="lsi meets">100 %</span> (week 4)' in page  # 10 / 10 repetitions
@@ -243,3 +243,55 @@ def test_the_patient_page_says_which_trend_cannot_be_read_yet(clinic_world, hist
     sentence = page.split("No change can be read yet from these weeks in ")[1].split("</p>")[0]
     assert sentence.startswith("repetitions (+16.7 pp (95 % CI ")
     assert "peak force" not in sentence
+
+
+def _repeatable(trial: Trial, estimated: float, measured: float) -> None:
+    EstimationRun.objects.filter(trial=trial).update(
+        repeatable_peak_estimated_n=estimated, repeatable_peak_measured_n=measured
+    )
+
+
+def test_the_mdc_is_per_load_and_the_page_defaults_to_the_peak_nearer_the_plates(clinic_world, client) -> None:
+    """MDC95 per load from the stable legs (not pooled across loads), the plate's beside the camera's, and the
+    chart's default the peak whose MDC95 is the lower relative to the plate's."""
+    patient = clinic_world["patient_a"]  # involved left: the right leg is stable
+    # At 50 % BW the window peak's estimate moves +-40 N about a steady plate that moves +-10 N: ratio 4. The
+    # repeatable peak moves +-10 N against the plate's +-10 N: ratio 1. At 30 % BW both stay still but for +-1 N.
+    window = ((1000.0, 1000.0), (1040.0, 1010.0), (960.0, 990.0), (1000.0, 1000.0))
+    repeatable = ((800.0, 800.0), (810.0, 810.0), (790.0, 790.0), (800.0, 800.0))
+    for week in range(1, 5):
+        for leg in ("left", "right"):
+            trial = _trial(patient, week, leg, 0.5, (10, 10), window[week - 1])
+            _repeatable(trial, *repeatable[week - 1])
+            low = _trial(patient, week, leg, 0.3, (10, 10), (500.0 + (week % 2), 500.0 + (week % 2)))
+            _repeatable(low, 400.0 + (week % 2), 400.0 + (week % 2))
+    client.force_login(clinic_world["owner"])
+    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    assert '<option value="repeatable" selected>' in page
+    # One stable leg, differences +10, -20, +10 (mean 0): SEM^2 = 600 / (2 x (3 - 1)) = 150, MDC95 = 33.9 N,
+    # for the repeatable peak's estimate and for its plate alike.
+    assert "MDC95 at 50 % body weight: 34 N (1 legs); the force plate's own on the same legs 34 N" in page
+    # The window peak: differences +40, -80, +40: SEM^2 = 9600 / 4 = 2400, MDC95 = 135.8 N.
+    page = client.get(f"/patients/{patient.pk}/?peak=window").content.decode()
+    assert "MDC95 at 50 % body weight: 136 N (1 legs); the force plate's own on the same legs 34 N" in page
+    # At 30 % BW the differences are -1, +1, -1 (mean -1/3): SEM^2 = (4/9 + 16/9 + 4/9) / 4 = 2/3, MDC95 = 2.3 N.
+    page = client.get(f"/patients/{patient.pk}/?peak=window&load=0.3").content.decode()
+    assert "MDC95 at 30 % body weight: 2 N (1 legs)" in page
+
+
+def test_the_progress_endpoint_charts_the_repeatable_peak_when_asked(clinic_world) -> None:
+    patient = clinic_world["patient_a"]
+    for week in (1, 2, 3):
+        _repeatable(_trial(patient, week, "left", 0.5, (10, 10), (1000.0, 1000.0)), 700.0 + 10 * week, 705.0)
+    owner = clinic_world["client"](clinic_world["owner"])
+    url = f"/api/v1/patients/{patient.pk}/progress/"
+    default = owner.get(url).json()
+    assert default["peak"] == "window" and default["weeks"][0]["peak_force_n"]["estimated"] == 1000.0
+    chosen = owner.get(url + "?peak=repeatable").json()
+    assert chosen["peak"] == "repeatable"
+    assert [w["peak_force_n"]["estimated"] for w in chosen["weeks"]] == [710.0, 720.0, 730.0]
+    assert chosen["trend"]["peak_force_normalized"]["estimated"]["increase_pct"] == pytest.approx(
+        100 * 20 / 730, rel=1e-9
+    )
+    response = owner.get(url + "?peak=largest")
+    assert response.status_code == 400 and "peak" in response.json()

@@ -21,7 +21,12 @@ from sessions.c3d import trial_c3d
 from sessions.dispatch import enqueue
 from sessions.exports import attachment
 from sessions.models import Session, Trial, UploadKey
-from sessions.progress import cached_cohort_summary, parse_load, patient_progress
+from sessions.progress import PEAKS, cached_cohort_summary, parse_load, parse_peak, patient_progress
+
+PEAK_HELP = (
+    "which peak force fills peak_force_n: window (the paper's, the largest force of the set) or repeatable "
+    "(the median of the counted repetitions' peaks); window if absent"
+)
 
 
 class PatientProgressViewSet(ClinicScopedViewSet):
@@ -31,9 +36,16 @@ class PatientProgressViewSet(ClinicScopedViewSet):
     patient_path = ""
     renderer_classes = [JSONRenderer, BrowsableAPIRenderer, CSVRenderer]
 
-    @extend_schema(parameters=[OpenApiParameter("load", float), OpenApiParameter("leg", str)], responses={200: dict})
+    @extend_schema(
+        parameters=[
+            OpenApiParameter("load", float),
+            OpenApiParameter("leg", str),
+            OpenApiParameter("peak", str, enum=list(PEAKS), description=PEAK_HELP),
+        ],
+        responses={200: dict},
+    )
     def retrieve(self, request, pk=None):
-        """Default load 0.5 and the involved leg."""
+        """Default load 0.5, the involved leg and the paper's peak."""
         patient = self.get_object()
         try:
             load = parse_load(request.query_params.get("load"))
@@ -42,7 +54,12 @@ class PatientProgressViewSet(ClinicScopedViewSet):
         leg = request.query_params.get("leg")
         if leg not in (None, "left", "right"):
             raise ValidationError({"leg": "must be left or right"})
-        document = patient_progress(patient, load=load, leg=leg)
+        try:
+            peak = parse_peak(request.query_params.get("peak"))
+        except ValueError as exc:
+            raise ValidationError({"peak": str(exc)}) from None
+        # The contract's peak_force_n is the paper's peak: a client that does not ask keeps it.
+        document = patient_progress(patient, load=load, leg=leg, peak=peak or "window")
         csv_export = request.accepted_renderer.format == "csv"
         self.audit(patient, AuditEvent.EXPORT if csv_export else AuditEvent.VIEW, "progress")
         return Response(progress_rows(document) if csv_export else document)

@@ -51,6 +51,12 @@ class EstimationRun(models.Model):
     #: The estimated peak's 95 % interval, where the machine's calibration gives one.
     peak_force_low_n = models.FloatField(null=True, blank=True)
     peak_force_high_n = models.FloatField(null=True, blank=True)
+    #: The repeatable peak (the median of the counted repetitions' peaks), the plate's, and the
+    #: estimate's 95 % interval where the machine's calibration gives one.
+    repeatable_peak_estimated_n = models.FloatField(null=True, blank=True)
+    repeatable_peak_measured_n = models.FloatField(null=True, blank=True)
+    repeatable_peak_low_n = models.FloatField(null=True, blank=True)
+    repeatable_peak_high_n = models.FloatField(null=True, blank=True)
     displacement_nrmse = models.FloatField(null=True, blank=True)
     force_nrmse = models.FloatField(null=True, blank=True)
     reps_error = models.FloatField(null=True, blank=True)
@@ -71,6 +77,11 @@ class EstimationRun(models.Model):
         self.peak_force_estimated_n = result["peak_force_n"]["estimated"]
         self.peak_force_measured_n = result["peak_force_n"]["measured"]
         self.peak_force_low_n, self.peak_force_high_n = result["peak_force_n"].get("interval") or (None, None)
+        # Optional in the result document: a run stored before it existed has none.
+        repeatable = result.get("repeatable_peak_force_n") or {}
+        self.repeatable_peak_estimated_n = repeatable.get("estimated")
+        self.repeatable_peak_measured_n = repeatable.get("measured")
+        self.repeatable_peak_low_n, self.repeatable_peak_high_n = repeatable.get("interval") or (None, None)
         self.displacement_nrmse = result["accuracy"]["displacement_nrmse"]
         self.force_nrmse = result["accuracy"]["force_nrmse"]
         self.reps_error = result["accuracy"]["reps_error"]
