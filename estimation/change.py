@@ -72,11 +72,7 @@ def change_agreement(
     estimated, true = np.asarray(estimated, dtype=float), np.asarray(true, dtype=float)
     if estimated.shape != true.shape or len(series) != estimated.size:
         raise ValueError(f"estimated {estimated.shape}, true {true.shape} and series ({len(series)}) must agree")
-    groups: dict[Hashable, list[int]] = defaultdict(list)
-    for index, key in enumerate(series):
-        if np.isfinite(estimated[index]) and np.isfinite(true[index]) and estimated[index] > 0 and true[index] > 0:
-            groups[key].append(index)
-    kept = [np.array(rows) for rows in groups.values() if len(rows) >= min_tests]
+    kept = _series_rows(estimated, true, series, min_tests=min_tests)
     if not kept:
         return None
     d_e = np.concatenate([np.log(estimated[r]) - np.log(estimated[r]).mean() for r in kept])
@@ -91,3 +87,15 @@ def change_agreement(
     half = float(stats.t.ppf(0.5 + level / 2, freedom)) * error
     correlation = float(np.corrcoef(d_e, d_t)[0, 1]) if d_e.any() else 0.0
     return ChangeAgreement(slope, (slope - half, slope + half), correlation, len(kept), int(d_t.size))
+
+
+def _series_rows(
+    estimated: np.ndarray, true: np.ndarray, series: Sequence[Hashable], *, min_tests: int
+) -> list[np.ndarray]:
+    """The indices of each series' usable pairs (both finite and positive), for series of ``min_tests`` or more."""
+    usable = np.isfinite(estimated) & np.isfinite(true) & (estimated > 0) & (true > 0)
+    groups: dict[Hashable, list[int]] = defaultdict(list)
+    for index, key in enumerate(series):
+        if usable[index]:
+            groups[key].append(index)
+    return [np.array(rows) for rows in groups.values() if len(rows) >= min_tests]

@@ -40,7 +40,7 @@ fitted from other patients' instrumented trials (:mod:`estimation.calibrate`) an
     without its own patient (``estimation.calibrate``). A fit stored before 2026-12-18 holds the
     2.5 and 97.5 % quantiles of the fit's own log ratios, which are narrower.
 ``repeatable_peak_model``, ``repeatable_peak_interval_log``
-    ``(a, b)``: the camera's repeatable peak (the median of the counted repetitions' peak forces)
+    ``(a, b)``: the camera's repeatable peak (the interquartile mean of the counted repetitions' peak forces)
     above the force at rest as ``exp(a) plate^b`` of the plate's, fitted over the calibration's
     trials and inverted for each trial; and the 95 % prediction interval of ``log(plate /
     calibrated camera)``. One calibration curve for every trial, so a week's change is not pulled

@@ -2,7 +2,7 @@
 
 The paper's peak is the largest force of the window, the set's one fastest catch: an extreme value
 that moves from week to week with how hard one repetition was slammed, and that a camera at 8 Hz
-cannot see. The repeatable peak is the median of the counted repetitions' peak forces
+cannot see. The repeatable peak is the interquartile mean of the counted repetitions' peak forces
 (:func:`~estimation.repetitions.repeatable_peak_force`). Where a clinic's instrumented trials
 calibrate the machine, the camera's reading goes through one calibration curve for every trial, a
 measurement model inverted (:func:`calibrate_repeatable`), so that a week's change is read at full

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.signal import find_peaks
+from scipy.stats import trim_mean
 
 
 def _downward_crossings(x: np.ndarray) -> np.ndarray:
@@ -220,14 +221,23 @@ def repetition_peaks_on(reps: list[Repetition], time_s: np.ndarray, force_n: np.
     return peaks
 
 
+#: Share of the counted repetitions cut at each end before the repeatable peak's mean: a quarter,
+#: the interquartile mean (:func:`repeatable_peak_force`).
+REPEATABLE_TRIM = 0.25
+
+
 def repeatable_peak_force(reps: list[Repetition] | list[dict]) -> float | None:
-    """The set's repeatable peak force: the median of the counted repetitions' peak forces.
+    """The set's repeatable peak force: the interquartile mean of the counted repetitions' peak forces.
 
     The paper's peak is the largest force of the whole window: the one fastest catch of the set,
     an extreme value that moves from week to week with how hard one repetition was slammed. The
-    median over the counted repetitions reads what the leg does repetition after repetition (a
-    median, so one slammed or one failed repetition does not move it). ``None`` where no counted
-    repetition carries a force. Accepts :class:`Repetition` objects or their :meth:`~Repetition.to_dict`.
+    interquartile mean (the mean of the middle half, ``scipy.stats.trim_mean`` cutting a quarter at
+    each end; the plain mean below four repetitions) reads what the leg does repetition after
+    repetition: like the median, one slammed or one failed repetition of a set does not move it, and
+    with near-normal scatter it keeps more of the set's information (asymptotic efficiency about 0.84
+    against the median's 0.64; Rosenberger & Gasko 1983, in Hoaglin, Mosteller & Tukey,
+    *Understanding Robust and Exploratory Data Analysis*). ``None`` where no counted repetition
+    carries a force. Accepts :class:`Repetition` objects or their :meth:`~Repetition.to_dict`.
     """
     values = [
         rep["peak_force_n"] if isinstance(rep, dict) else rep.peak_force_n
@@ -235,4 +245,4 @@ def repeatable_peak_force(reps: list[Repetition] | list[dict]) -> float | None:
         if (rep["counted"] if isinstance(rep, dict) else rep.counted)
     ]
     values = [v for v in values if v is not None and np.isfinite(v)]
-    return float(np.median(values)) if values else None
+    return float(trim_mean(values, REPEATABLE_TRIM)) if values else None

@@ -132,7 +132,7 @@ def _dated(criteria: dict | None, sessions) -> dict | None:
 #: The peak force chart's title for each peak (``sessions.progress.PEAKS``).
 PEAK_TITLES = {
     "window": "Peak force (the paper's: largest in the set), normalised",
-    "repeatable": "Repeatable peak force (median of the repetitions), normalised",
+    "repeatable": "Repeatable peak force (mean of the middle repetitions), normalised",
 }
 #: The charted trends a page reads out where they cannot be told from no change.
 _TREND_NAMES = {"reps_normalized": "repetitions", "peak_force_normalized": "peak force"}

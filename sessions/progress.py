@@ -40,7 +40,7 @@ _COLUMNS = {
 _ACCURACY = ("displacement_nrmse", "force_nrmse", "reps_error")
 _INTERVAL = ("peak_force_low_n", "peak_force_high_n")
 #: The two peak forces a progress document can chart, as the columns that take the peak fields'
-#: place: the paper's (the largest force of the window) and the repeatable one (the median of the
+#: place: the paper's (the largest force of the window) and the repeatable one (the interquartile mean of the
 #: counted repetitions' peaks: ``estimation.repeatable_peak``).
 PEAKS = {
     "window": {},

@@ -28,6 +28,11 @@ from patients.models import Patient
 from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria
 from .progress import DEFAULT_LOAD, patient_progress
 
+#: What each peak force is, as the report names the one it charts (sessions.progress.PEAKS).
+PEAK_NAMES = {
+    "window": "the largest force in the set (the paper's peak)",
+    "repeatable": "the repeatable peak (the interquartile mean of the counted repetitions' peaks)",
+}
 CHARTS = {"reps_normalized": "Repetitions, normalised", "peak_force_normalized": "Peak force, normalised"}
 SIDES = {"estimated": colors.HexColor("#c0392b"), "measured": colors.HexColor("#7f8c8d")}
 HOW = {
@@ -198,6 +203,7 @@ def progress_report(patient: Patient) -> bytes:
         f"surgery: {patient.surgery_date.isoformat() if patient.surgery_date else '-'}",
         f"Sessions: {span}; report made {timezone.localdate().isoformat()}",
         f"Leg charted: {progress['leg']}, at {100 * DEFAULT_LOAD:.0f} % body weight",
+        f"Peak force charted and tabled: {PEAK_NAMES[peak]}",
     ]
     story = [Paragraph(escape(f"Leg-press progress report: patient {patient.code}"), styles["Title"])]
     story += [Paragraph(escape(line), body) for line in facts]

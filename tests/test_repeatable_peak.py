@@ -23,14 +23,18 @@ def _set(peaks: list[float], *, rate: float = 100.0, period: float = 2.5) -> tup
     return t, x, np.gradient(x, t), force
 
 
-def test_it_reads_each_repetitions_peak_and_their_median() -> None:
+def test_it_reads_each_repetitions_peak_and_their_interquartile_mean() -> None:
     peaks = [1500.0, 1700.0, 1600.0, 2600.0, 1550.0]
     t, x, v, force = _set(peaks)
     reps = repetition_table(t, x, v, force_n=force)
     # Each bump's top falls on a sample (0.01-s grid, tops at multiples of 1.25 s): read exactly.
     assert_allclose([r.peak_force_n for r in reps], peaks, rtol=1e-9)
-    # The median: one slammed repetition (2,600 N) does not move it.
-    assert_allclose(repeatable_peak_force(reps), 1600.0, rtol=1e-9)
+    # Of five, the lowest and the highest are cut: the mean of 1,550, 1,600 and 1,700 N.
+    assert_allclose(repeatable_peak_force(reps), 4850.0 / 3, rtol=1e-9)
+    # So one slammed repetition does not move it, however hard the slam.
+    t, x, v, force = _set([1500.0, 1700.0, 1600.0, 5000.0, 1550.0])
+    slammed = repetition_table(t, x, v, force_n=force)
+    assert_allclose(repeatable_peak_force(slammed), 4850.0 / 3, rtol=1e-9)
 
 
 def test_it_reads_the_peak_on_a_finer_grid_than_the_table() -> None:

@@ -25,7 +25,7 @@ from sessions.progress import PEAKS, cached_cohort_summary, parse_load, parse_pe
 
 PEAK_HELP = (
     "which peak force fills peak_force_n: window (the paper's, the largest force of the set) or repeatable "
-    "(the median of the counted repetitions' peaks); window if absent"
+    "(the interquartile mean of the counted repetitions' peaks); window if absent"
 )
 
 

@@ -51,7 +51,7 @@ class EstimationRun(models.Model):
     #: The estimated peak's 95 % interval, where the machine's calibration gives one.
     peak_force_low_n = models.FloatField(null=True, blank=True)
     peak_force_high_n = models.FloatField(null=True, blank=True)
-    #: The repeatable peak (the median of the counted repetitions' peaks), the plate's, and the
+    #: The repeatable peak (the interquartile mean of the counted repetitions' peaks), the plate's, and the
     #: estimate's 95 % interval where the machine's calibration gives one.
     repeatable_peak_estimated_n = models.FloatField(null=True, blank=True)
     repeatable_peak_measured_n = models.FloatField(null=True, blank=True)
