@@ -122,6 +122,11 @@ ADAPTIVE_WINDOW_S = 1.0
 #: GCV penalty, not the knots, decides the smoothness (Eilers & Marx 1996). At 8 Hz it is the
 #: 0.15 s chosen on the tuning family (docs/methods.md, the smoother).
 KNOTS_PER_FRAME = 1.2
+#: Closest spacing (s) of the knots, whatever the frame rate: the force's fastest feature, a slammed
+#: catch, lasts about 0.3 s, and knots 0.04 s apart (1.2 frames at 30 Hz) put seven spans on it.
+#: Closer knots draw nothing more and cost the cube of their number per block: at 60 Hz, 0.02-s
+#: knots took a 5-minute trial 204 s on one core (docs/experiments.md).
+FINEST_KNOT_S = 0.04
 #: Step (s) of the grid on which :func:`spline_track` also evaluates its curve for the peak. On the
 #: 0.05-s output grid the calibrated peak read 7.43 % off the truth on the tuning family's 505-test
 #: cohort at 8 Hz (correlation 0.862), on this grid 6.99 % (0.888); at 30 Hz 7.05 % (0.894) against
@@ -226,13 +231,13 @@ def knot_spacing(times: np.ndarray) -> float:
     """The knot spacing (s) for frames at ``times``: :data:`KNOTS_PER_FRAME` median frame intervals.
 
     The median, not the mean, so that bursts of dropped frames do not coarsen the spline where
-    frames are present.
+    frames are present; never closer than :data:`FINEST_KNOT_S`.
     """
     intervals = np.diff(np.asarray(times, dtype=float))
     intervals = intervals[intervals > 0]
     if intervals.size == 0:
         raise ValueError("knot_spacing needs at least two distinct frame times")
-    return KNOTS_PER_FRAME * float(np.median(intervals))
+    return max(KNOTS_PER_FRAME * float(np.median(intervals)), FINEST_KNOT_S)
 
 
 def zero_frames(times: np.ndarray, zero_at: float) -> np.ndarray:

@@ -87,10 +87,13 @@ def test_its_calibration_keeps_a_known_change_at_full_size() -> None:
 
 
 def test_the_knots_follow_the_frame_interval() -> None:
-    for rate in (8.0, 30.0, 60.0):
+    for rate in (8.0, 15.0, 30.0):
         times = np.arange(0, 35, 1 / rate)
-        # Knots every 1.2 frames at every rate: at 8 Hz the 0.15 s chosen there.
+        # Knots every 1.2 frames: at 8 Hz the 0.15 s chosen there.
         assert_allclose(knot_spacing(times), 1.2 / rate, rtol=1e-9)
+    # Faster than 30 Hz they stay 0.04 s apart, the spacing a 0.3-s catch needs.
+    for rate in (60.0, 120.0):
+        assert_allclose(knot_spacing(np.arange(0, 35, 1 / rate)), 0.04, rtol=1e-9)
     # Dropped frames in bursts do not coarsen the knots: the median interval decides.
     times = np.arange(0, 35, 1 / 30)
     kept = np.ones(times.size, bool)
