@@ -14,6 +14,7 @@ only what this module exports:
   and :func:`trend_text` - a trend in one line;
 - :func:`limb_symmetry_index`, :func:`minimal_detectable_change`,
   :func:`percent_symmetry` - return-to-sport criteria and eq. 4's symmetry;
+- :func:`change_agreement` (:class:`ChangeAgreement`) - how an estimate's within-series change follows a reference's;
 - :func:`trial_channels`, :func:`write_c3d` - a trial as C3D;
 - :func:`calibrate_machine` (:class:`CalibrationTrial`, :class:`MachineFit`), :func:`with_fit`,
   :func:`fitted_fields` - a machine calibrated from a clinic's instrumented trials;
@@ -30,6 +31,7 @@ Criteria Following ACL Reconstruction" (2018); see ``docs/methods.md`` and ``doc
 
 __version__ = "0.1.0"
 
+from .change import ChangeAgreement, change_agreement
 from .cohort import run_cohort
 from .criteria import DetectableChange, limb_symmetry_index, minimal_detectable_change
 from .errors import InputError
@@ -65,6 +67,7 @@ __all__ = [
     "AnalogChannel",
     "C3DLayout",
     "CalibrationTrial",
+    "ChangeAgreement",
     "DetectableChange",
     "InputError",
     "Machine",
@@ -75,6 +78,7 @@ __all__ = [
     "UploadLimits",
     "build_result",
     "calibrate_machine",
+    "change_agreement",
     "cohort_trends",
     "estimate_kinematics",
     "extract_bundle",

@@ -13,7 +13,13 @@ from collections import defaultdict
 
 from django.core.cache import cache
 
-from estimation import TREND_LOAD_BW, DetectableChange, limb_symmetry_index, minimal_detectable_change
+from estimation import (
+    TREND_LOAD_BW,
+    DetectableChange,
+    change_agreement,
+    limb_symmetry_index,
+    minimal_detectable_change,
+)
 from patients.models import Patient
 
 from .progress import done_at_load, done_at_reference_load, inputs_key
@@ -61,24 +67,59 @@ def detectable_changes(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) ->
     return found
 
 
-def default_peak(changes: dict[str, DetectableChange | None]) -> str:
-    """The peak a chart shows unless the therapist chooses: the one whose MDC95 is the lower relative to the plate's.
+def peak_change_slopes(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> dict[str, float | None]:
+    """Per peak, the slope of its estimate's week-to-week change on the plate's (cached on the inputs key).
 
-    Where the clinic's stable legs carry plates for both peaks, the ratio of the estimate's MDC95
-    to the plate's decides; else the estimate's MDC95 as a share of its value; else the repeatable
-    peak (the benchmark's: ``docs/methods.md``, change).
+    Every leg at ``load`` whose trials carry both, each (patient, leg) a series, its last processed
+    trial of a week counting (:func:`estimation.change_agreement`: 1 where the estimate reads the
+    plate's change at full size, below 1 where it shrinks it). ``None`` with too few such tests.
     """
-    ratios, shares = {}, {}
-    for peak, metric in PEAK_METRICS.items():
-        estimate, plate = changes.get(metric), changes.get(metric + "_plate")
-        if estimate is not None and plate is not None and plate.mdc95 > 0:
-            ratios[peak] = estimate.mdc95 / plate.mdc95
-        if estimate is not None and estimate.relative_mdc95 is not None:
-            shares[peak] = estimate.relative_mdc95
-    for scores in (ratios, shares):
-        if len(scores) == len(PEAK_METRICS):
-            return min(scores, key=scores.get)
-    return "repeatable"
+    key = f"peak-change-slopes:{load:g}:" + inputs_key(clinic_ids)
+    found = cache.get(key)
+    if found is None:
+        columns = [column for metric in PEAK_METRICS.values() for column in MDC_COLUMNS[metric]]
+        rows = done_at_load(load, session__patient__clinic__in=clinic_ids).values_list(
+            "session__patient_id", "leg", "session__week", *columns
+        )
+        weekly = {(patient, leg, week): values for patient, leg, week, *values in rows}
+        series = [(patient, leg) for patient, leg, _ in weekly]
+        found = {}
+        for k, peak in enumerate(PEAK_METRICS):
+            pairs = [(v[2 * k], v[2 * k + 1]) for v in weekly.values()]
+            agreement = change_agreement(
+                [float("nan") if e is None else e for e, _ in pairs],
+                [float("nan") if m is None else m for _, m in pairs],
+                series,
+            )
+            found[peak] = agreement.slope if agreement is not None else None
+        cache.set(key, found, timeout=24 * 3600)
+    return found
+
+
+def default_peak(changes: dict[str, DetectableChange | None], slopes: dict[str, float | None] | None = None) -> str:
+    """The peak a chart shows unless the therapist chooses: the one that detects the smaller change.
+
+    Each peak's MDC95 as a share of its value; where the clinic's plates give both peaks' change
+    slopes (:func:`peak_change_slopes`), divided by its slope: the smallest change of the plate's
+    value that the estimate reads above its noise. A peak whose change is read shrunk has a small
+    MDC95 for that reason, and the slope gives it back its size (the ratio of the estimate's MDC95
+    to the plate's would prefer it: ``docs/methods.md``, change). Else the repeatable peak.
+    """
+    shares = {
+        peak: changes[metric].relative_mdc95
+        for peak, metric in PEAK_METRICS.items()
+        if changes.get(metric) is not None and changes[metric].relative_mdc95 is not None
+    }
+    if len(shares) < len(PEAK_METRICS):
+        return "repeatable"
+    if slopes and all(slopes.get(peak) and slopes[peak] > 0 for peak in PEAK_METRICS):
+        shares = {peak: share / slopes[peak] for peak, share in shares.items()}
+    return min(shares, key=shares.get)
+
+
+def clinic_default_peak(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> str:
+    """:func:`default_peak` on the clinics' MDC95 and change slopes at ``load``."""
+    return default_peak(detectable_changes(clinic_ids, load=load), peak_change_slopes(clinic_ids, load=load))
 
 
 def patient_criteria(patient: Patient, threshold: float, *, peak: str = "window") -> dict[str, dict] | None:

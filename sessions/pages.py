@@ -14,7 +14,7 @@ from estimation import DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
-from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria
+from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria, peak_change_slopes
 from .exports import csv_response
 from .glance import Glance, glance_cells, patient_glances, weeks_since
 from .models import Trial
@@ -162,7 +162,9 @@ def patient_detail(request, pk: int):
         load = DEFAULT_LOAD
     leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
     changes = detectable_changes([patient.clinic_id], load=load)
-    peak = request.GET.get("peak") if request.GET.get("peak") in PEAKS else default_peak(changes)
+    peak = request.GET.get("peak")
+    if peak not in PEAKS:
+        peak = default_peak(changes, peak_change_slopes([patient.clinic_id], load=load))
     progress = patient_progress(patient, load=load, leg=leg, peak=peak)
     AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
     sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")

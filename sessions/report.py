@@ -25,7 +25,7 @@ from reportlab.platypus import Paragraph, SimpleDocTemplate, Spacer, Table, Tabl
 from estimation import trend_text
 from patients.models import Patient
 
-from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria
+from .criteria import PEAK_METRICS, clinic_default_peak, detectable_changes, patient_criteria
 from .progress import DEFAULT_LOAD, patient_progress
 
 #: What each peak force is, as the report names the one it charts (sessions.progress.PEAKS).
@@ -190,7 +190,7 @@ def _criteria_lines(patient: Patient, dates: dict[int, str], peak: str) -> list[
 
 def progress_report(patient: Patient) -> bytes:
     """The PDF bytes of one patient's report at 50 % body weight on the involved leg."""
-    peak = default_peak(detectable_changes([patient.clinic_id]))
+    peak = clinic_default_peak([patient.clinic_id])
     progress = patient_progress(patient, load=DEFAULT_LOAD, peak=peak)
     sessions = list(patient.sessions.order_by("week", "date"))
     dates = {s.week: s.date.isoformat() for s in sessions}

@@ -18,7 +18,7 @@ from pypdf import PdfReader
 from estimation import AnalogChannel, read_time_series, write_c3d
 from patients.models import AuditEvent
 from sessions.bundles import import_path
-from sessions.criteria import default_peak, detectable_changes
+from sessions.criteria import clinic_default_peak
 from sessions.models import Session, Trial
 from sessions.report import PEAK_NAMES
 from sessions.tasks import process_trial
@@ -263,8 +263,8 @@ def test_it_makes_a_vector_pdf_report_with_the_criteria_and_sessions(clinic_worl
     for expected in ("patient P01", "Clinic A", "Return-to-sport criteria", "LSI", "MDC95", "2026-01-12", "Sessions"):
         assert expected in text, expected
     assert "Repetitions, normalised" in text and "Peak force, normalised" in text
-    # The table shows the peak the report charts: the clinic's default, the one whose MDC95 is the lower.
-    peak = default_peak(detectable_changes([patient.clinic_id]))
+    # The table shows the peak the report charts: the clinic's default.
+    peak = clinic_default_peak([patient.clinic_id])
     assert f"Peak force charted and tabled: {PEAK_NAMES[peak]}" in " ".join(text.split())
     prefix = "peak_force" if peak == "window" else "repeatable_peak"
     for trial in (two_weeks["left1"], two_weeks["left2"]):  # the charted (involved) leg's numbers, as the table rounds

@@ -11,6 +11,7 @@ from django.test import Client
 
 from estimation.trends import linear_trend
 from patients.models import Patient
+from sessions.criteria import default_peak, detectable_changes, peak_change_slopes
 from sessions.models import EstimationRun, Session, Trial
 
 
@@ -251,9 +252,8 @@ def _repeatable(trial: Trial, estimated: float, measured: float) -> None:
     )
 
 
-def test_the_mdc_is_per_load_and_the_page_defaults_to_the_peak_nearer_the_plates(clinic_world, client) -> None:
-    """MDC95 per load from the stable legs (not pooled across loads), the plate's beside the camera's, and the
-    chart's default the peak whose MDC95 is the lower relative to the plate's."""
+def test_the_mdc_is_per_load_with_the_plates_beside_it(clinic_world, client) -> None:
+    """MDC95 per load from the stable legs (not pooled across loads), the plate's beside the camera's."""
     patient = clinic_world["patient_a"]  # involved left: the right leg is stable
     # At 50 % BW the window peak's estimate moves +-40 N about a steady plate that moves +-10 N: ratio 4. The
     # repeatable peak moves +-10 N against the plate's +-10 N: ratio 1. At 30 % BW both stay still but for +-1 N.
@@ -266,7 +266,7 @@ def test_the_mdc_is_per_load_and_the_page_defaults_to_the_peak_nearer_the_plates
             low = _trial(patient, week, leg, 0.3, (10, 10), (500.0 + (week % 2), 500.0 + (week % 2)))
             _repeatable(low, 400.0 + (week % 2), 400.0 + (week % 2))
     client.force_login(clinic_world["owner"])
-    page = client.get(f"/patients/{patient.pk}/").content.decode()
+    page = client.get(f"/patients/{patient.pk}/?peak=repeatable").content.decode()
     assert '<option value="repeatable" selected>' in page
     # One stable leg, differences +10, -20, +10 (mean 0): SEM^2 = 600 / (2 x (3 - 1)) = 150, MDC95 = 33.9 N,
     # for the repeatable peak's estimate and for its plate alike.
@@ -277,6 +277,30 @@ def test_the_mdc_is_per_load_and_the_page_defaults_to_the_peak_nearer_the_plates
     # At 30 % BW the differences are -1, +1, -1 (mean -1/3): SEM^2 = (4/9 + 16/9 + 4/9) / 4 = 2/3, MDC95 = 2.3 N.
     page = client.get(f"/patients/{patient.pk}/?peak=window&load=0.3").content.decode()
     assert "MDC95 at 30 % body weight: 2 N (1 legs)" in page
+
+
+def test_a_window_peak_whose_change_is_shrunk_is_not_the_default(clinic_world, client) -> None:
+    """Regression: the default was the peak whose MDC95 is the lower relative to the plate's, and a peak read
+    shrunk has a small MDC95 because it is shrunk: the demo charted the window peak at 30 % of its value."""
+    patient = clinic_world["patient_a"]
+    # The window peak's estimate moves a quarter as far as its plate; the repeatable peak's as far.
+    window = ((1000.0, 1000.0), (1010.0, 1040.0), (990.0, 960.0), (1000.0, 1000.0))
+    repeatable = ((800.0, 800.0), (820.0, 820.0), (780.0, 780.0), (800.0, 800.0))
+    for week in range(1, 5):
+        for leg in ("left", "right"):
+            trial = _trial(patient, week, leg, 0.5, (10, 10), window[week - 1])
+            _repeatable(trial, *repeatable[week - 1])
+    changes = detectable_changes([patient.clinic_id])
+    # MDC95 33.9 N of 1,000 against 67.8 N of 800 (the stable right leg; the formula as above).
+    assert changes["peak_force_n"].relative_mdc95 == pytest.approx(33.94 / 1000, rel=1e-3)
+    assert changes["repeatable_peak_n"].relative_mdc95 == pytest.approx(67.88 / 800, rel=1e-3)
+    slopes = peak_change_slopes([patient.clinic_id])
+    # Log deviations: log(1.01) on log(1.04) and so on, a quarter to within the logs' curvature.
+    assert slopes["window"] == pytest.approx(0.25, abs=0.01) and slopes["repeatable"] == pytest.approx(1.0, rel=1e-9)
+    assert default_peak(changes) == "window"  # by its share alone, 3.4 % against 8.5 %
+    assert default_peak(changes, slopes) == "repeatable"  # 13.6 % of the plate's change against 8.5 %
+    client.force_login(clinic_world["owner"])
+    assert '<option value="repeatable" selected>' in client.get(f"/patients/{patient.pk}/").content.decode()
 
 
 def test_the_progress_endpoint_charts_the_repeatable_peak_when_asked(clinic_world) -> None:
