@@ -94,6 +94,21 @@ def test_the_trial_page_says_when_the_peak_is_not_calibrated(clinic_world, done_
     assert "Not calibrated on force plates" not in owner.get(f"/trials/{done_trial.pk}/").content.decode()
 
 
+def test_the_trial_page_shows_the_repeatable_peak_beside_the_paper_peak(clinic_world, done_trial) -> None:
+    owner, run = _client(clinic_world["owner"]), done_trial.current_run
+    block = run.document()["repeatable_peak_force_n"]
+    page = owner.get(f"/trials/{done_trial.pk}/").content.decode()
+    assert f"Repeatable peak N (est. / meas.)</th><td>{block['estimated']:.0f}" in page
+    assert "read through the machine's calibration curve" not in page  # one trial: no curve fitted
+    run.result = {
+        **run.result,
+        "repeatable_peak_force_n": {"estimated": 1500.4, "measured": 1480.0, "interval": [1400.0, 1610.0]},
+    }
+    run.save(update_fields=["result"])
+    page = owner.get(f"/trials/{done_trial.pk}/").content.decode()
+    assert "1500 (95 % interval 1400 - 1610) / 1480" in page and "read through the machine's calibration curve" in page
+
+
 def test_the_cohort_dashboard_shows_table_one(clinic_world, done_trial) -> None:
     page = _client(clinic_world["owner"]).get("/cohort/").content.decode()
     assert "Number of tests</th><td>1</td>" in page
