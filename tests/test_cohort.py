@@ -74,7 +74,7 @@ def test_the_default_method_beats_the_paper_method_against_the_truth(
     # Its 95 % interval holds the truth in 95-97 % of the 505-test cohorts' trials (`bench`). Here it is
     # fitted on four patients' plates and checked on 50 trials: measured 92 % (tuning) and 100 % (held
     # out). 85 % is about three binomial standard errors below 95; the interval of the fit's own
-    # residuals' quantiles (before session 12) read 78 % on the tuning cohort, and one that lost its
+    # residuals' quantiles (before 2026-12-18) read 78 % on the tuning cohort, and one that lost its
     # width holds well under half.
     assert 85.0 <= scores["default"]["peak_force"]["interval_coverage_pct"] <= 100.0
 
