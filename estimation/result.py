@@ -7,6 +7,7 @@ they score it and never enter it.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -122,30 +123,33 @@ def _quality(kin: Kinematics, data: TrialData, depth_scale: float) -> dict[str, 
     return quality
 
 
-def _peak(kin: Kinematics, force: np.ndarray | None, data: TrialData, machine: Machine) -> dict[str, Any]:
+def _peak(
+    kin: Kinematics,
+    force: np.ndarray | None,
+    machine: Machine,
+    *,
+    rest_n: float | None,
+    force_of: Callable[[Track], np.ndarray],
+) -> dict[str, Any]:
     """The estimated peak plate force and, where the machine is calibrated, its 95 % interval.
 
     Uncalibrated: the largest estimated force (inside the method's edge margin). Calibrated
     (:mod:`estimation.calibrate`, on other patients' force plates): the force at rest plus
     ``machine.peak_model`` applied to the trial's :func:`~estimation.calibrate.peak_features`
     (of its track and of the track's uniform twin, where it has one). Either is read on the track's
-    ``fine`` twin where it has one (:data:`~estimation.smoothing.PEAK_STEP_S`).
+    ``fine`` twin where it has one (:data:`~estimation.smoothing.PEAK_STEP_S`). ``force_of`` a track
+    gives its estimated force, ``rest_n`` is the force at rest.
     """
     if force is None:
         return {"estimated": None}
-
-    def force_of(track: Track) -> np.ndarray:
-        return estimate_force(replace(kin, track=track), data, machine=machine)
-
     if machine.peak_model is None:
         fine = kin.track.fine
         time_s, read = (kin.track.time_s, force) if fine is None else (fine.time_s, force_of(fine))
         return {"estimated": interior_peak(time_s, read, get_method(kin.method).peak_edge_s)}
-    rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg)
-    features = peak_features(kin.track, rest, force_of=force_of)
+    features = peak_features(kin.track, rest_n, force_of=force_of)
     # A fit stored with five coefficients applies to the first five features until it is re-fitted.
     model = np.asarray(machine.peak_model)
-    peak = float(rest + features[: model.size] @ model)
+    peak = float(rest_n + features[: model.size] @ model)
     block: dict[str, Any] = {"estimated": peak}
     if machine.peak_interval_log is not None:
         low, high = machine.peak_interval_log
@@ -266,6 +270,13 @@ def build_result(
         if force is not None and track.fine is not None
         else None
     )
+
+    def force_of(on: Track) -> np.ndarray:
+        """The estimated force on ``on``: the fine twin's is already read."""
+        if on is track.fine and fine_force is not None:
+            return fine_force
+        return estimate_force(replace(kin, track=on), data, machine=machine)
+
     repetitions = _repetitions(track, force, machine, kin.frame_times, kin.knee_angle_deg, fine_force)
     rest = force_at_rest(machine, data.trial.patient_mass_kg, data.trial.weight_mass_kg) if force is not None else None
     repetitions_measured = _measured_repetitions(track, measured, machine, kin.frame_times)
@@ -288,7 +299,8 @@ def build_result(
             "measured": reps_meas,
             "incomplete": sum(not r["counted"] for r in repetitions),
         },
-        "peak_force_n": _peak(kin, force, data, machine) | {"measured": measured.peak_force_n if measured else None},
+        "peak_force_n": _peak(kin, force, machine, rest_n=rest, force_of=force_of)
+        | {"measured": measured.peak_force_n if measured else None},
         "repeatable_peak_force_n": repeatable_peak_block(repetitions, repetitions_measured, machine, rest_n=rest),
         "clock_offset_s": measured.clock_offset_s if measured else None,
         "accuracy": _accuracy(kin, force, measured, reps_est, reps_meas),
