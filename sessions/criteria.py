@@ -35,65 +35,68 @@ MDC_COLUMNS = {
 PEAK_METRICS = {"window": "peak_force_n", "repeatable": "repeatable_peak_n"}
 
 
+def change_figures(
+    clinic_ids: list[int], *, load: float = TREND_LOAD_BW
+) -> tuple[dict[str, DetectableChange | None], dict[str, float | None]]:
+    """:func:`detectable_changes` and :func:`peak_change_slopes` at ``load``, from one query (cached)."""
+    key = f"change-figures:{load:g}:" + inputs_key(clinic_ids)
+    return cache.get_or_set(key, lambda: _change_figures(clinic_ids, load), timeout=24 * 3600)
+
+
 def detectable_changes(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> dict[str, DetectableChange | None]:
-    """MDC95 per metric at ``load`` from the clinics' stable legs, estimate and plate (cached on the inputs key).
+    """MDC95 per metric at ``load`` from the clinics' stable legs, estimate and plate.
 
     Keys: each of :data:`MDC_COLUMNS` for the estimate, and the same with ``_plate`` for the
     plate's own (``None`` where the clinic's stable legs carry no plate, or too few repeated tests).
     """
-    key = f"detectable-changes:{load:g}:" + inputs_key(clinic_ids)
-    found = cache.get(key)
-    if found is None:
-        columns = [column for pair in MDC_COLUMNS.values() for column in pair]
-        rows = done_at_load(load, session__patient__clinic__in=clinic_ids).values_list(
-            "session__patient_id",
-            "session__patient__group",
-            "session__patient__involved_leg",
-            "leg",
-            "session__week",
-            *columns,
-        )
-        weekly: dict[tuple[int, str], dict[int, tuple]] = defaultdict(dict)
-        for patient, group, involved, leg, week, *values in rows:
-            if group == "control" or (involved and leg != involved):
-                weekly[(patient, leg)][week] = values  # the last processed trial of a week counts
-        found = {}
-        for k, metric in enumerate(MDC_COLUMNS):
-            for side, offset in (("", 0), ("_plate", 1)):
-                index = 2 * k + offset
-                series = [[weeks[w][index] for w in sorted(weeks)] for weeks in weekly.values()]
-                found[metric + side] = minimal_detectable_change(series)
-        cache.set(key, found, timeout=24 * 3600)
-    return found
+    return change_figures(clinic_ids, load=load)[0]
 
 
 def peak_change_slopes(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> dict[str, float | None]:
-    """Per peak, the slope of its estimate's week-to-week change on the plate's (cached on the inputs key).
+    """Per peak, the slope of its estimate's week-to-week change on the plate's.
 
-    Every leg at ``load`` whose trials carry both, each (patient, leg) a series, its last processed
-    trial of a week counting (:func:`estimation.change_agreement`: 1 where the estimate reads the
-    plate's change at full size, below 1 where it shrinks it). ``None`` with too few such tests.
+    Every leg at ``load`` whose trials carry both, each (patient, leg) a series
+    (:func:`estimation.change_agreement`: 1 where the estimate reads the plate's change at full
+    size, below 1 where it shrinks it). ``None`` with too few such tests.
     """
-    key = f"peak-change-slopes:{load:g}:" + inputs_key(clinic_ids)
-    found = cache.get(key)
-    if found is None:
-        columns = [column for metric in PEAK_METRICS.values() for column in MDC_COLUMNS[metric]]
-        rows = done_at_load(load, session__patient__clinic__in=clinic_ids).values_list(
-            "session__patient_id", "leg", "session__week", *columns
+    return change_figures(clinic_ids, load=load)[1]
+
+
+def _change_figures(
+    clinic_ids: list[int], load: float
+) -> tuple[dict[str, DetectableChange | None], dict[str, float | None]]:
+    columns = [column for pair in MDC_COLUMNS.values() for column in pair]
+    rows = done_at_load(load, session__patient__clinic__in=clinic_ids).values_list(
+        "session__patient_id",
+        "session__patient__group",
+        "session__patient__involved_leg",
+        "leg",
+        "session__week",
+        *columns,
+    )
+    weekly: dict[tuple[int, str], dict[int, tuple]] = defaultdict(dict)
+    stable: set[tuple[int, str]] = set()
+    for patient, group, involved, leg, week, *values in rows:
+        weekly[(patient, leg)][week] = values  # the last processed trial of a week counts
+        if group == "control" or (involved and leg != involved):
+            stable.add((patient, leg))
+    changes = {}
+    for k, metric in enumerate(MDC_COLUMNS):
+        for side, offset in (("", 0), ("_plate", 1)):
+            index = 2 * k + offset
+            series = [[weeks[w][index] for w in sorted(weeks)] for leg, weeks in weekly.items() if leg in stable]
+            changes[metric + side] = minimal_detectable_change(series)
+    tests = [(leg, values) for leg, weeks in weekly.items() for values in weeks.values()]
+    slopes = {}
+    for peak, metric in PEAK_METRICS.items():
+        index = 2 * list(MDC_COLUMNS).index(metric)
+        agreement = change_agreement(
+            [float("nan") if values[index] is None else values[index] for _, values in tests],
+            [float("nan") if values[index + 1] is None else values[index + 1] for _, values in tests],
+            [leg for leg, _ in tests],
         )
-        weekly = {(patient, leg, week): values for patient, leg, week, *values in rows}
-        series = [(patient, leg) for patient, leg, _ in weekly]
-        found = {}
-        for k, peak in enumerate(PEAK_METRICS):
-            pairs = [(v[2 * k], v[2 * k + 1]) for v in weekly.values()]
-            agreement = change_agreement(
-                [float("nan") if e is None else e for e, _ in pairs],
-                [float("nan") if m is None else m for _, m in pairs],
-                series,
-            )
-            found[peak] = agreement.slope if agreement is not None else None
-        cache.set(key, found, timeout=24 * 3600)
-    return found
+        slopes[peak] = agreement.slope if agreement is not None else None
+    return changes, slopes
 
 
 def default_peak(changes: dict[str, DetectableChange | None], slopes: dict[str, float | None] | None = None) -> str:
@@ -119,7 +122,7 @@ def default_peak(changes: dict[str, DetectableChange | None], slopes: dict[str, 
 
 def clinic_default_peak(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> str:
     """:func:`default_peak` on the clinics' MDC95 and change slopes at ``load``."""
-    return default_peak(detectable_changes(clinic_ids, load=load), peak_change_slopes(clinic_ids, load=load))
+    return default_peak(*change_figures(clinic_ids, load=load))
 
 
 def patient_criteria(patient: Patient, threshold: float, *, peak: str = "window") -> dict[str, dict] | None:

@@ -14,11 +14,11 @@ from estimation import DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
-from .criteria import PEAK_METRICS, default_peak, detectable_changes, patient_criteria, peak_change_slopes
+from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria
 from .exports import csv_response
 from .glance import Glance, glance_cells, patient_glances, weeks_since
 from .models import Trial
-from .progress import DEFAULT_LOAD, PEAKS, cached_cohort_summary, inputs_key, parse_load, patient_progress
+from .progress import DEFAULT_LOAD, PEAK_LABELS, PEAKS, cached_cohort_summary, inputs_key, parse_load, patient_progress
 
 
 @login_required
@@ -129,11 +129,6 @@ def _dated(criteria: dict | None, sessions) -> dict | None:
     return criteria
 
 
-#: The peak force chart's title for each peak (``sessions.progress.PEAKS``).
-PEAK_TITLES = {
-    "window": "Peak force (the paper's: largest in the set), normalised",
-    "repeatable": "Repeatable peak force (mean of the middle repetitions), normalised",
-}
 #: The charted trends a page reads out where they cannot be told from no change.
 _TREND_NAMES = {"reps_normalized": "repetitions", "peak_force_normalized": "peak force"}
 
@@ -161,10 +156,10 @@ def patient_detail(request, pk: int):
     except ValueError:
         load = DEFAULT_LOAD
     leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
-    changes = detectable_changes([patient.clinic_id], load=load)
+    changes, slopes = change_figures([patient.clinic_id], load=load)
     peak = request.GET.get("peak")
     if peak not in PEAKS:
-        peak = default_peak(changes, peak_change_slopes([patient.clinic_id], load=load))
+        peak = default_peak(changes, slopes)
     progress = patient_progress(patient, load=load, leg=leg, peak=peak)
     AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
     sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")
@@ -194,7 +189,7 @@ def patient_detail(request, pk: int):
                     weeks,
                     trend,
                     "peak_force_normalized",
-                    PEAK_TITLES[peak],
+                    f"{PEAK_LABELS[peak]}, normalised",
                     mdc95=_mdc(peak_change),
                 )
             ),

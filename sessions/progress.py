@@ -53,6 +53,13 @@ PEAKS = {
 }
 
 
+#: Each peak's name on the pages, charts and report.
+PEAK_LABELS = {
+    "window": "Peak force (the paper's: largest in the set)",
+    "repeatable": "Repeatable peak force (mean of the middle repetitions)",
+}
+
+
 def _done(**filters):
     return Trial.objects.filter(status=Trial.DONE, current_run__isnull=False, **filters)
 

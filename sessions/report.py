@@ -26,7 +26,7 @@ from estimation import trend_text
 from patients.models import Patient
 
 from .criteria import PEAK_METRICS, clinic_default_peak, detectable_changes, patient_criteria
-from .progress import DEFAULT_LOAD, patient_progress
+from .progress import DEFAULT_LOAD, PEAK_LABELS, patient_progress
 
 #: What each peak force is, as the report names the one it charts (sessions.progress.PEAKS).
 PEAK_NAMES = {
@@ -165,8 +165,7 @@ def _criteria_lines(patient: Patient, dates: dict[int, str], peak: str) -> list[
     criteria = patient_criteria(patient, threshold, peak=peak)
     changes = detectable_changes([patient.clinic_id])
     lines = []
-    peak_label = "Repeatable peak force" if peak == "repeatable" else "Peak force (largest in the set)"
-    for metric, label, unit in (("reps", "Repetitions", "repetitions"), ("peak_force_n", peak_label, "N")):
+    for metric, label, unit in (("reps", "Repetitions", "repetitions"), ("peak_force_n", PEAK_LABELS[peak], "N")):
         change = changes[PEAK_METRICS[peak] if metric == "peak_force_n" else metric]
         mdc = f"MDC95 {change.mdc95:.3g} {unit} ({change.subjects} legs)" if change else "MDC95 not yet available"
         if criteria is None:
