@@ -19,7 +19,7 @@ import numpy as np
 
 from .machine import Machine
 from .predictive import prediction_interval
-from .repetitions import repeatable_peak_force, repetition_peaks_on, repetition_table
+from .repetitions import repeatable_peak_force, repetition_peaks_on, repetition_table, sensor_repeatable_peak
 from .smoothing import Track
 
 __all__ = [
@@ -74,8 +74,7 @@ def repeatable_peaks(
             rep.peak_force_n = peak
     plate = None
     if np.all(np.isfinite(encoder_m)) and np.all(np.isfinite(plate_n)):
-        plate_reps = repetition_table(track.time_s, encoder_m, np.gradient(encoder_m, track.time_s), force_n=plate_n)
-        plate = repeatable_peak_force(plate_reps)
+        plate = sensor_repeatable_peak(track.time_s, encoder_m, plate_n)
     return repeatable_peak_force(reps), plate
 
 

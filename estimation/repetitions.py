@@ -246,3 +246,13 @@ def repeatable_peak_force(reps: list[Repetition] | list[dict]) -> float | None:
     ]
     values = [v for v in values if v is not None and np.isfinite(v)]
     return float(trim_mean(values, REPEATABLE_TRIM)) if values else None
+
+
+def sensor_repeatable_peak(time_s: np.ndarray, displacement_m: np.ndarray, force_n: np.ndarray) -> float | None:
+    """:func:`repeatable_peak_force` of a sensor's track and force: the repetitions as the machine counts them.
+
+    The velocity is the track's gradient; the encoder's track and the plate's force, or the
+    simulator's true ones, on one grid.
+    """
+    velocity = np.gradient(displacement_m, time_s)
+    return repeatable_peak_force(repetition_table(time_s, displacement_m, velocity, force_n=force_n))

@@ -19,7 +19,7 @@ from ..change import change_agreement
 from ..cohort import CohortTrial
 from ..criteria import minimal_detectable_change
 from ..kinematics import trial_window
-from ..repetitions import repeatable_peak_force, repetition_table
+from ..repetitions import sensor_repeatable_peak
 from ..scoring import count_error, nrmse, sensor_range
 from ..summary import TREND_LOAD_BW, TrialSummary, cohort_trends, same_load, table_one
 from ..trends import linear_trend
@@ -98,7 +98,7 @@ def true_repeatable_peak(series: np.ndarray, window: tuple[float, float]) -> flo
     t, x, f = series[inside, 0], series[inside, 1], series[inside, 2]
     if t.size < 4:
         return None
-    return repeatable_peak_force(repetition_table(t, x, np.gradient(x, t), force_n=f))
+    return sensor_repeatable_peak(t, x, f)
 
 
 def repeatable_rows(
