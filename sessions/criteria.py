@@ -80,12 +80,22 @@ def _change_figures(
         weekly[(patient, leg)][week] = values  # the last processed trial of a week counts
         if group == "control" or (involved and leg != involved):
             stable.add((patient, leg))
+    return _stable_changes(weekly, stable), _change_slopes(weekly)
+
+
+def _stable_changes(weekly: dict[tuple[int, str], dict[int, tuple]], stable: set) -> dict[str, DetectableChange | None]:
+    """Each metric's MDC95, estimate and plate, over the ``stable`` legs' weekly values."""
     changes = {}
     for k, metric in enumerate(MDC_COLUMNS):
         for side, offset in (("", 0), ("_plate", 1)):
             index = 2 * k + offset
             series = [[weeks[w][index] for w in sorted(weeks)] for leg, weeks in weekly.items() if leg in stable]
             changes[metric + side] = minimal_detectable_change(series)
+    return changes
+
+
+def _change_slopes(weekly: dict[tuple[int, str], dict[int, tuple]]) -> dict[str, float | None]:
+    """Each peak's change slope, estimate on plate, over every leg's weekly values."""
     tests = [(leg, values) for leg, weeks in weekly.items() for values in weeks.values()]
     slopes = {}
     for peak, metric in PEAK_METRICS.items():
@@ -96,7 +106,7 @@ def _change_figures(
             [leg for leg, _ in tests],
         )
         slopes[peak] = agreement.slope if agreement is not None else None
-    return changes, slopes
+    return slopes
 
 
 def default_peak(changes: dict[str, DetectableChange | None], slopes: dict[str, float | None] | None = None) -> str:
