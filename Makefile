@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench bench-pose clean models footage mediapipe-venv chromium
+.PHONY: demo test lint bench bench-faults bench-pose compose-test clean models footage mediapipe-venv chromium
 
 # BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
 # Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
@@ -68,15 +68,31 @@ TEST_DATABASE_URL ?= postgres://root@127.0.0.1:5432/test
 TEST_BROKER_URL ?= redis://127.0.0.1:6379/15
 
 test: $(STAMP) models footage chromium lint
-	ACLPRESS_FOOTAGE=$(CACHE_DIR)/wheels $(BIN)/python -m pytest -q -m "not slow and not integration"
+	ACLPRESS_FOOTAGE=$(CACHE_DIR)/wheels $(BIN)/python -m pytest -q -m "not slow and not integration and not compose"
 	scripts/services.sh
-	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m integration
+	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m "integration and not slow"
+	@if docker info > /dev/null 2>&1; then $(MAKE) --no-print-directory compose-test; \
+	  else echo "make test: no Docker engine answers here; compose-test not run (.ci/run starts one)"; fi
+
+# The production stack for real (tests/test_compose.py): images from Debian's packages
+# (scripts/debian_images.sh; layers cached by Docker), two workers, S3 on an S3 server.
+# ACLPRESS_CA_BUNDLE: a CA bundle pip inside the build must trust (here: the machine's own).
+ACLPRESS_CA_BUNDLE ?= $(wildcard /etc/ssl/certs/ca-certificates.crt)
+
+compose-test: $(STAMP) footage
+	ACLPRESS_CA_BUNDLE=$(ACLPRESS_CA_BUNDLE) scripts/debian_images.sh
+	ACLPRESS_FOOTAGE=$(CACHE_DIR)/wheels $(BIN)/python -m pytest -q -s -m compose tests/test_compose.py
 
 demo: $(STAMP) models
 	scripts/demo.sh
 
 bench: $(STAMP)
 	$(BIN)/python -m estimation bench
+
+# Recovery times under faults with the production timings (tests/test_faults.py; PostgreSQL and redis-server).
+bench-faults: $(STAMP)
+	scripts/services.sh
+	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -s -m "slow and integration" tests/test_faults.py
 
 clean:
 	rm -rf $(VENV) var .pytest_cache .ruff_cache

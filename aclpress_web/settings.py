@@ -6,7 +6,8 @@ DEBUG, SECRET_KEY, ALLOWED_HOSTS, DATABASE_URL, CELERY_BROKER_URL, AWS_STORAGE_B
 usual AWS_* / AWS_S3_ENDPOINT_URL), ACLPRESS_VAR_DIR, ACLPRESS_MAX_UPLOAD_MB, ACLPRESS_MAX_TABLE_MB,
 ACLPRESS_MAX_UNZIPPED_MB, ACLPRESS_MAX_REQUEST_MB,
 ACLPRESS_TASK_TIME_LIMIT_S, ACLPRESS_HEARTBEAT_S, ACLPRESS_STALE_RUN_S, ACLPRESS_REDISPATCH_S,
-ACLPRESS_MAX_ATTEMPTS, ACLPRESS_SWEEP_EVERY_S, ACLPRESS_SCRATCH_DIR.
+ACLPRESS_MAX_ATTEMPTS, ACLPRESS_SWEEP_EVERY_S, ACLPRESS_SCRATCH_DIR, ACLPRESS_STATIC_ROOT,
+ACLPRESS_TRUSTED_PROXIES.
 """
 
 from __future__ import annotations
@@ -121,6 +122,14 @@ AXES_FAILURE_LIMIT = env_int("ACLPRESS_LOGIN_FAILURES", 5, minimum=1)
 AXES_COOLOFF_TIME = timedelta(minutes=env_int("ACLPRESS_LOGIN_COOLOFF_MIN", 15, minimum=1))
 AXES_LOCKOUT_PARAMETERS = [["username", "ip_address"]]
 AXES_RESET_ON_SUCCESS = True
+# A lock lasts its window from the failure that set it: attempts during the lock (the right password
+# included) are refused without being counted, so nobody can hold a lock by retrying.
+AXES_RESET_COOL_OFF_ON_FAILURE_DURING_LOCKOUT = False
+# How many proxies the deployment puts in front of the server (the TLS proxy: 1). The lock-out keys
+# on the address the first of them saw (X-Forwarded-For, aclpress_web.client_address); with 0 the
+# header is ignored, since a client could write any address into it.
+ACLPRESS_TRUSTED_PROXIES = env_int("ACLPRESS_TRUSTED_PROXIES", 0, minimum=0)
+AXES_CLIENT_IP_CALLABLE = "aclpress_web.client_address.client_address"
 AXES_VERBOSE = False
 # API tokens expire this many hours after they were issued (POST /api/v1/auth/token/ issues a new
 # one; DELETE revokes it).
@@ -132,6 +141,8 @@ ACLPRESS_HTTPS = env_bool("ACLPRESS_HTTPS", not DEBUG)
 if ACLPRESS_HTTPS:
     SESSION_COOKIE_SECURE = CSRF_COOKIE_SECURE = True
     SECURE_SSL_REDIRECT = True
+    # The container's own healthcheck asks over plain HTTP from inside.
+    SECURE_REDIRECT_EXEMPT = [r"^healthz$"]
     SECURE_PROXY_SSL_HEADER = ("HTTP_X_FORWARDED_PROTO", "https")
     SECURE_HSTS_SECONDS = env_int("SECURE_HSTS_SECONDS", 365 * 24 * 3600, minimum=0)
     SECURE_HSTS_INCLUDE_SUBDOMAINS = env_bool("SECURE_HSTS_INCLUDE_SUBDOMAINS", True)
@@ -144,8 +155,10 @@ USE_TZ = True
 STATIC_URL = "static/"
 # plotly.js from the plotly package itself (no CDN): served at /static/plotly/plotly.min.js.
 STATICFILES_DIRS = [("plotly", str(Path(plotly.__file__).parent / "package_data"))]
-STATIC_ROOT = VAR_DIR / "static"
-STATIC_ROOT.mkdir(exist_ok=True)
+# Collected at build time in the container image, so its own folder there (ACLPRESS_STATIC_ROOT),
+# apart from the run-time ACLPRESS_VAR_DIR; beside the rest of var/ otherwise.
+STATIC_ROOT = Path(env_str("ACLPRESS_STATIC_ROOT", str(VAR_DIR / "static")))
+STATIC_ROOT.mkdir(parents=True, exist_ok=True)
 MEDIA_URL = "media/"
 MEDIA_ROOT = Path(env_str("MEDIA_ROOT", str(VAR_DIR / "media")))
 
@@ -189,6 +202,11 @@ REST_FRAMEWORK = {
     "UNAUTHENTICATED_USER": None,
     "EXCEPTION_HANDLER": "patients.api.base.exception_handler",
     "DEFAULT_CONTENT_NEGOTIATION_CLASS": "patients.api.negotiation.StrictContentNegotiation",
+    "DEFAULT_PARSER_CLASSES": [
+        "patients.api.parsers.BoundedJSONParser",
+        "rest_framework.parsers.FormParser",
+        "rest_framework.parsers.MultiPartParser",
+    ],
 }
 SPECTACULAR_SETTINGS = {
     "TITLE": "AclPress API",
@@ -241,18 +259,23 @@ CELERY_TASK_ALWAYS_EAGER = env_bool("CELERY_TASK_ALWAYS_EAGER", False)
 ACLPRESS_TASK_TIME_LIMIT_S = env_int("ACLPRESS_TASK_TIME_LIMIT_S", 600, minimum=10)
 # A running trial beats every ACLPRESS_HEARTBEAT_S; one silent for ACLPRESS_STALE_RUN_S lost its worker.
 ACLPRESS_HEARTBEAT_S = env_int("ACLPRESS_HEARTBEAT_S", 10, minimum=1)
-ACLPRESS_STALE_RUN_S = env_int("ACLPRESS_STALE_RUN_S", 60, minimum=3)
+ACLPRESS_STALE_RUN_S = env_int("ACLPRESS_STALE_RUN_S", 30, minimum=3)
 if ACLPRESS_STALE_RUN_S < 3 * ACLPRESS_HEARTBEAT_S:
     # Fewer than three beats per stale interval and one slow database write marks a live run stale.
     raise ImproperlyConfigured(
         f"ACLPRESS_STALE_RUN_S ({ACLPRESS_STALE_RUN_S}) must be at least three heartbeats "
         f"(3 x ACLPRESS_HEARTBEAT_S = {3 * ACLPRESS_HEARTBEAT_S})"
     )
-# A queued trial whose message went out this long ago and is still unclaimed is sent again (a lost broker).
-ACLPRESS_REDISPATCH_S = env_int("ACLPRESS_REDISPATCH_S", 300, minimum=1)
+# A queued trial whose message went out this long ago and is still unclaimed is sent again: a broker
+# that restarted empty, or a worker killed with the message in hand, lost it. With the sweep every
+# ACLPRESS_SWEEP_EVERY_S, a lost message is re-sent within 45 s. A trial that merely waits in a long
+# queue gets one duplicate message per interval; a worker drops a duplicate in milliseconds (the claim).
+ACLPRESS_REDISPATCH_S = env_int("ACLPRESS_REDISPATCH_S", 30, minimum=1)
 # Runs of one trial, since a person last queued it, before the sweeper gives up on it.
 ACLPRESS_MAX_ATTEMPTS = env_int("ACLPRESS_MAX_ATTEMPTS", 3, minimum=1)
 ACLPRESS_SWEEP_EVERY_S = env_int("ACLPRESS_SWEEP_EVERY_S", 15, minimum=1)
+# Beat writes its schedule file after every task it sends: the file's age is its healthcheck.
+CELERY_BEAT_SYNC_EVERY = 1
 CELERY_BEAT_SCHEDULE = {
     "sweep-stale-runs": {"task": "sessions.dispatch.sweep_stale_runs", "schedule": float(ACLPRESS_SWEEP_EVERY_S)},
 }

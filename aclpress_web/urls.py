@@ -3,6 +3,7 @@ from django.urls import include, path
 from drf_spectacular.views import SpectacularAPIView, SpectacularSwaggerView
 from rest_framework.routers import DefaultRouter
 
+from aclpress_web.health import healthz
 from patients import views as patient_views
 from patients.api.auth import TokenView
 from patients.api.views import AuditEventViewSet, ClinicViewSet, MachineViewSet, MembershipViewSet, PatientViewSet
@@ -23,6 +24,7 @@ router.register("audit", AuditEventViewSet, basename="audit")
 router.register("members", MembershipViewSet, basename="member")
 
 urlpatterns = [
+    path("healthz", healthz, name="healthz"),
     path("", session_pages.patient_list, name="page-patients"),
     path("patients/<int:pk>/", session_pages.patient_detail, name="page-patient"),
     path("patients/new/", patient_views.patient_edit, name="page-patient-new"),

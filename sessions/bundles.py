@@ -7,7 +7,6 @@ its files are then created in one transaction, so a bad upload leaves nothing ha
 from __future__ import annotations
 
 import hashlib
-import json
 import shutil
 from collections.abc import Iterable
 from contextlib import contextmanager
@@ -18,7 +17,15 @@ from django.core.files import File
 from django.core.files.uploadedfile import UploadedFile
 from django.db import transaction
 
-from estimation import InputError, UploadLimits, extract_upload, member_kind, refuse_unnamed, validate_bundle
+from estimation import (
+    InputError,
+    UploadLimits,
+    extract_upload,
+    load_json,
+    member_kind,
+    refuse_unnamed,
+    validate_bundle,
+)
 from patients.models import Machine
 
 from .models import Session, Trial, TrialFile
@@ -92,10 +99,9 @@ def unpack_upload(
         raise InputError("is required (or send a bundle zip)", field="trial_json")
     folder.mkdir(parents=True, exist_ok=True)
     _copy(files["trial_json"].chunks(_CHUNK), folder / "trial.json", limits.table_bytes, "trial.json")
-    try:
-        doc = json.loads((folder / "trial.json").read_text(encoding="utf-8-sig"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"is not valid JSON ({exc})", file="trial.json") from exc
+    doc = load_json((folder / "trial.json").read_bytes(), file="trial.json")
+    if not isinstance(doc, dict):
+        raise InputError("must be a JSON object", file="trial.json")
     for field, upload in files.items():
         if field == "trial_json":
             continue

@@ -176,3 +176,61 @@ def test_no_trial_is_lost_stuck_or_done_twice_under_faults(clinic_world, trial_b
             print(f"trial {trial.pk}: {trial.status}, attempts {trial.attempts}, {trial.error[:200]!r}, runs {runs}")
     assert (lost, stuck, twice) == (0, 0, 0)
     assert recovered_s < RECOVERY_S
+
+
+def _all_done_after(fault_at: float, worker: Worker, limit_s: float) -> tuple[float, int]:
+    """Seconds from ``fault_at`` until every trial is done, and the supervisor restarts it took."""
+    restarts = 0
+    while time.monotonic() - fault_at < limit_s:
+        if not Trial.objects.exclude(status=Trial.DONE).exists():
+            return time.monotonic() - fault_at, restarts
+        if worker.process.poll() is not None:  # as `restart: unless-stopped` does
+            worker.start()
+            restarts += 1
+        time.sleep(0.2)
+    return float("inf"), restarts
+
+
+@pytest.mark.slow
+def test_recovery_times_with_the_production_timings(clinic_world, trial_bundle, tmp_path, capsys) -> None:
+    """Benchmark (``make bench-faults``): each fault, with the settings' own timings, and the time to recover.
+
+    No timing is overridden: heartbeats, the stale interval, the sweep and the re-send are what a
+    deployment runs with. Each round queues trials, waits until one runs, injects the fault, and
+    times until every trial is done. The figures are printed (docs/deployment.md gives them).
+    """
+    redis = Redis(tmp_path)
+    redis.start()
+    worker = Worker(redis.url, tmp_path, concurrency=2, beat=True)
+    session = clinic_world["session_a"]
+    times: dict[str, float] = {}
+    try:
+        worker.start()
+        for fault in ("kill -9 pool process", "kill -9 main process", "kill -9 process group", "broker restart"):
+            for _ in range(8):
+                import_path(session, trial_bundle).queue()
+            _wait_until_running(60)
+            if fault == "kill -9 pool process":
+                os.kill(worker.children()[0], signal.SIGKILL)
+            elif fault == "kill -9 main process":
+                os.kill(worker.process.pid, signal.SIGKILL)
+                worker.process.wait()
+                worker.start()  # the supervisor
+            elif fault == "kill -9 process group":
+                worker.kill_group()
+                worker.start()
+            else:
+                redis.stop()
+                redis.start()
+            fault_at = time.monotonic()
+            times[fault], _ = _all_done_after(fault_at, worker, limit_s=300)
+    finally:
+        worker.kill_every_group()
+        redis.stop()
+    with capsys.disabled():
+        print("\nrecovery with the production timings (all trials done after the fault):")
+        for fault, seconds in times.items():
+            print(f"  {fault:24s} {seconds:6.1f} s")
+    twice = sum(1 for trial in Trial.objects.all() if trial.runs.filter(status=EstimationRun.DONE).count() > 1)
+    assert twice == 0
+    assert all(seconds < float("inf") for seconds in times.values()), times

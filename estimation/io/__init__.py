@@ -8,7 +8,7 @@ from .bundle import TrialData, load_bundle, validate_bundle, video_bundle_keypoi
 from .calibration import Camera, load_calibration, parse_calibration
 from .cohort import CohortBundle, read_cohort
 from .tables import JOINT_INDEX, JOINTS, Keypoints
-from .trial_json import TrialSpec, machine_from_dict, parse_pose_regions, parse_trial_json
+from .trial_json import TrialSpec, load_json, machine_from_dict, parse_pose_regions, parse_trial_json
 from .upload import UploadLimits, extract_upload, member_kind, refuse_unnamed
 from .writers import write_csv, write_keypoints_csv
 
@@ -27,6 +27,7 @@ __all__ = [
     "extract_upload",
     "load_bundle",
     "load_calibration",
+    "load_json",
     "machine_from_dict",
     "member_kind",
     "parse_calibration",

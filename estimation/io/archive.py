@@ -47,7 +47,7 @@ class BundleSource:
     def _check_zip(self) -> None:
         infos = self._zip.infolist()
         for info in infos:
-            check_member_name(info.filename, self.path.name)
+            check_member_name(info.filename, self.name)
             if (info.external_attr >> 16) & 0o170000 == 0o120000:
                 raise InputError(f"member {info.filename!r} is a symbolic link", file=self.name)
         total = sum(info.file_size for info in infos)

@@ -130,7 +130,8 @@ def validate_bundle(folder: Path, *, machine: Machine | None = None, calibration
             video_frame_count(folder / video, name=video)
         if b.trial.keypoints is not None or not b.trial.videos:
             _read_keypoints(b)
-        elif b.trial.frame_times:
+        # Every file trial.json names is read, whether or not this trial's estimate uses it.
+        if b.trial.frame_times:
             read_frame_times(b.source.read(b.trial.frame_times), file=b.trial.frame_times)
         _read_sensors(b)
     return b.trial

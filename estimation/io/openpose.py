@@ -50,6 +50,8 @@ def read_openpose_frames(frames: list[tuple[str, bytes]]) -> np.ndarray:
             document = json.loads(text_of(data, name))
         except json.JSONDecodeError as exc:
             raise InputError(f"is not valid JSON (line {exc.lineno})", file=name) from exc
+        except RecursionError:
+            raise InputError("nests arrays or objects too deeply to be read", file=name) from None
         people = document.get("people", []) if isinstance(document, dict) else None
         if not isinstance(people, list):
             raise InputError("must hold a 'people' list", file=name, field="people")

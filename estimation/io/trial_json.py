@@ -83,6 +83,9 @@ def load_json(data: bytes, *, file: str) -> Any:
         raise InputError(f"is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})", file=file) from exc
     except ValueError as exc:
         raise InputError(f"is not valid JSON ({exc})", file=file) from exc
+    except RecursionError:
+        # The decoder recurses per nested array or object; no bundle file nests more than a few levels.
+        raise InputError("nests arrays or objects too deeply to be read", file=file) from None
 
 
 def machine_from_dict(

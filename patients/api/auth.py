@@ -15,10 +15,12 @@ from rest_framework import exceptions, serializers, status
 from rest_framework.authtoken.models import Token
 from rest_framework.authtoken.serializers import AuthTokenSerializer
 from rest_framework.authtoken.views import ObtainAuthToken
+from rest_framework.parsers import FormParser, MultiPartParser
 from rest_framework.permissions import AllowAny
 from rest_framework.response import Response
 
 from .authentication import token_expired
+from .parsers import BoundedJSONParser
 
 
 class _Credentials(AuthTokenSerializer):
@@ -30,6 +32,7 @@ class _Credentials(AuthTokenSerializer):
 
 class TokenView(ObtainAuthToken):
     permission_classes = [AllowAny]
+    parser_classes = [BoundedJSONParser, FormParser, MultiPartParser]
     serializer_class = _Credentials
 
     @extend_schema(request=_Credentials, responses={200: dict})

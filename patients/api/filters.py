@@ -17,7 +17,7 @@ from django_filters.fields import IsoDateTimeField
 from drf_spectacular.types import OpenApiTypes
 from drf_spectacular.utils import extend_schema_field
 
-from patients.models import AuditEvent, Machine, Patient
+from patients.models import AuditEvent, Machine, Membership, Patient
 
 #: Real time zones lie within UTC-12 .. UTC+14; PostgreSQL refuses offsets past 15:59.
 _MAX_OFFSET = timedelta(hours=14)
@@ -40,14 +40,25 @@ class IdFilter(django_filters.NumberFilter):
 
 
 class StrictFilterSet(django_filters.FilterSet):
-    """A filter sent empty (``?status=``) is an error, as the schema says, not a filter left out."""
+    """A filter sent empty (``?status=``) or with a control character (``...Z%00``) is an error.
+
+    An empty filter is not a filter left out, as the schema says; a control character is in no
+    valid value, and a parser that stops short of it (a date-time) would take the rest as valid.
+    """
 
     def is_valid(self) -> bool:
         valid = super().is_valid()
-        empty = [name for name in self.filters if name in self.data and self.data.get(name) == ""]
-        for name in empty:
-            self.form.add_error(name, "must not be empty; leave the parameter out instead")
-        return valid and not empty
+        sent = {name: self.data.get(name) for name in self.filters if name in self.data}
+        wrong = 0
+        for name, value in sent.items():
+            if value == "":
+                self.form.add_error(name, "must not be empty; leave the parameter out instead")
+            elif not value.isprintable():
+                self.form.add_error(name, "must not hold control characters")
+            else:
+                continue
+            wrong += 1
+        return valid and not wrong
 
 
 class _SaneIsoDateTimeField(IsoDateTimeField):
@@ -69,6 +80,14 @@ class MachineFilter(StrictFilterSet):
 
     class Meta:
         model = Machine
+        fields = ["clinic"]
+
+
+class MembershipFilter(StrictFilterSet):
+    clinic = IdFilter()
+
+    class Meta:
+        model = Membership
         fields = ["clinic"]
 
 

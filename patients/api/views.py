@@ -7,7 +7,7 @@ from rest_framework.exceptions import PermissionDenied
 from rest_framework.response import Response
 
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
-from patients.api.filters import AuditEventFilter, MachineFilter, PatientFilter
+from patients.api.filters import AuditEventFilter, MachineFilter, MembershipFilter, PatientFilter
 from patients.api.serializers import (
     ClinicSerializer,
     MachineSerializer,
@@ -109,7 +109,7 @@ class MembershipViewSet(
     """
 
     serializer_class = MembershipSerializer
-    filterset_fields = []
+    filterset_class = MembershipFilter
     http_method_names = ["get", "post", "patch", "delete", "head", "options"]
 
     def get_queryset(self):

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
+import hashlib
+
 from drf_spectacular.utils import OpenApiParameter, extend_schema
 from rest_framework import mixins, status
 from rest_framework.decorators import action
-from rest_framework.exceptions import ValidationError
+from rest_framework.exceptions import APIException, ValidationError
 from rest_framework.parsers import MultiPartParser
 from rest_framework.renderers import BrowsableAPIRenderer, JSONRenderer
 from rest_framework.response import Response
@@ -88,6 +90,34 @@ def _idempotency_key(request) -> str | None:
     return key
 
 
+class UnprocessableKey(APIException):
+    status_code = 422
+    default_code = "idempotency_key_reused"
+
+    def __init__(self) -> None:
+        super().__init__({"Idempotency-Key": ["was sent before with another body; use a new key for a new upload"]})
+
+
+def upload_fingerprint(data) -> str:
+    """SHA-256 over an upload's form fields and its files' contents, in field order.
+
+    A retry of the same request gives the same digest whatever multipart boundary the client
+    picks; another file, session or machine gives another.
+    """
+    digest = hashlib.sha256()
+    for name in sorted(data):
+        value = data[name]
+        digest.update(name.encode() + b"\0")
+        if hasattr(value, "chunks"):
+            for chunk in value.chunks():
+                digest.update(chunk)
+            value.seek(0)
+        else:
+            digest.update(str(value).encode())
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
 def input_error_response(exc: InputError) -> ValidationError:
     """A 400 naming the file (or form field) and the problem."""
     key = exc.file or exc.field or "bundle"
@@ -117,7 +147,8 @@ class TrialViewSet(
     )
     def create(self, request, *args, **kwargs):
         key = _idempotency_key(request)
-        if key is not None and (earlier := self._replay(key)) is not None:
+        fingerprint = upload_fingerprint(request.data) if key is not None else ""
+        if key is not None and (earlier := self._replay(key, fingerprint)) is not None:
             return earlier
         upload = TrialUploadSerializer(data=request.data, context={"request": request})
         upload.is_valid(raise_exception=True)
@@ -128,20 +159,28 @@ class TrialViewSet(
             trial = accept_upload(data["session"], machine=machine, bundle=data.get("bundle"), files=files)
         except InputError as exc:
             raise input_error_response(exc) from exc
-        if key is not None and not UploadKey.remember(request.user, key, trial):
+        if key is not None and not UploadKey.remember(request.user, key, trial, fingerprint=fingerprint):
             trial.delete()  # a concurrent retry with the same key won: answer with its trial
-            return self._replay(key)
+            return self._replay(key, fingerprint)
         enqueue(trial)
         trial.refresh_from_db()
         self.audit(trial, AuditEvent.UPLOAD)
         return Response(TrialSerializer(trial, context={"request": request}).data, status=status.HTTP_201_CREATED)
 
-    def _replay(self, key: str) -> Response | None:
-        """The answer to the first request with this key, if it made a trial the caller still sees."""
-        earlier = UploadKey.objects.filter(user=self.request.user, key=key).values_list("trial_id", flat=True).first()
-        trial = self.get_queryset().filter(pk=earlier).first() if earlier is not None else None
+    def _replay(self, key: str, fingerprint: str) -> Response | None:
+        """The answer to the first request with this key, if it made a trial the caller still sees.
+
+        The same key with another body is a 422: the client reused a key, and replaying the first
+        trial would hide that its second upload was never stored.
+        """
+        earlier = (
+            UploadKey.objects.filter(user=self.request.user, key=key).values_list("trial_id", "fingerprint").first()
+        )
+        trial = self.get_queryset().filter(pk=earlier[0]).first() if earlier is not None else None
         if trial is None:
             return None
+        if earlier[1] and earlier[1] != fingerprint:
+            raise UnprocessableKey()
         body = TrialSerializer(trial, context={"request": self.request}).data
         return Response(body, status=status.HTTP_201_CREATED, headers={"Idempotent-Replayed": "true"})
 

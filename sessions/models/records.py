@@ -234,17 +234,20 @@ class UploadKey(models.Model):
     user = models.ForeignKey(settings.AUTH_USER_MODEL, on_delete=models.CASCADE, related_name="+")
     key = models.CharField(max_length=255)
     trial = models.ForeignKey(Trial, on_delete=models.CASCADE, related_name="+")
+    #: SHA-256 over the first request's fields and files (:func:`sessions.api.views.upload_fingerprint`):
+    #: the same key with another body is a client error, not a retry. Empty for keys kept before it.
+    fingerprint = models.CharField(max_length=64, blank=True, default="")
     created = models.DateTimeField(auto_now_add=True)
 
     class Meta:
         constraints = [models.UniqueConstraint(fields=["user", "key"], name="one_trial_per_upload_key")]
 
     @classmethod
-    def remember(cls, user, key: str, trial: Trial) -> bool:
+    def remember(cls, user, key: str, trial: Trial, *, fingerprint: str = "") -> bool:
         """Record the key's trial; ``False`` when another request recorded one first."""
         try:
             with transaction.atomic():
-                cls.objects.create(user=user, key=key, trial=trial)
+                cls.objects.create(user=user, key=key, trial=trial, fingerprint=fingerprint)
         except IntegrityError:
             return False
         return True
