@@ -37,7 +37,7 @@ COPY --from=models /build/models/ /app/build/models/
 # Static files are collected here at build time; ACLPRESS_VAR_DIR (run-time state) is elsewhere.
 ENV ACLPRESS_STATIC_ROOT=/app/static ACLPRESS_VAR_DIR=/var/lib/aclpress
 RUN SECRET_KEY=build-only python manage.py collectstatic --noinput > /dev/null \
-    && useradd --create-home aclpress && mkdir -p /var/lib/aclpress && chown aclpress /var/lib/aclpress
+    && useradd --create-home aclpress && mkdir -p /var/lib/aclpress && chown -R aclpress /var/lib/aclpress
 USER aclpress
 EXPOSE 8000
 CMD ["gunicorn", "aclpress_web.wsgi", "--bind", "0.0.0.0:8000", "--workers", "3", "--timeout", "120"]

@@ -20,6 +20,7 @@ from django.contrib.auth import get_user_model
 from django.core.wsgi import get_wsgi_application
 from hypothesis import HealthCheck, settings
 from rest_framework.authtoken.models import Token
+from rest_framework.test import APIClient
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from patients.models import Clinic, Machine, Membership, Patient
@@ -51,3 +52,50 @@ def test_the_api_never_answers_5xx_and_matches_its_schema(case, admin) -> None:
     # A token per case: the fuzzer's own DELETE /auth/token/ revokes the one it is sent with.
     token, _ = Token.objects.get_or_create(user=admin)
     case.call_and_validate(headers={"Authorization": f"Token {token.key}"}, excluded_checks=[positive_data_acceptance])
+
+
+def _operations_with_a_body(client) -> list[tuple[str, str, list[str]]]:
+    """(method, path template, media types) of every operation whose request has a body."""
+    document = client.get("/api/schema/?format=json").json()
+    found = []
+    for path, item in document["paths"].items():
+        for method, operation in item.items():
+            body = operation.get("requestBody", {}).get("content", {}) if isinstance(operation, dict) else {}
+            if body:
+                found.append((method, path, sorted(body)))
+    return found
+
+
+def _hostile_bodies() -> dict[str, tuple[bytes, str]]:
+    deep = 3000  # past Python's recursion limit: the json module raises RecursionError
+    return {
+        "nested 3,000 deep": (('{"a":' * deep + "1" + "}" * deep).encode(), "application/json"),
+        "over the JSON limit": (b'{"notes": "' + b"x" * (11 * 1024 * 1024) + b'"}', "application/json"),
+        "a multipart body nested deep in a field": (
+            b'--B\r\nContent-Disposition: form-data; name="session"\r\n\r\n'
+            + b"[" * deep
+            + b"\r\n--B--\r\n",
+            "multipart/form-data; boundary=B",
+        ),
+    }
+
+
+def test_every_operation_answers_hostile_bodies_with_a_json_4xx(admin) -> None:
+    """Each operation with a request body, sent a deeply nested body, an oversized one and a bad multipart body."""
+    client = APIClient()
+    token, _ = Token.objects.get_or_create(user=admin)
+    client.credentials(HTTP_AUTHORIZATION=f"Token {token.key}")
+    ids = {"id": Session.objects.get().pk, "pk": Session.objects.get().pk}
+    operations = _operations_with_a_body(client)
+    assert len(operations) >= 8, operations  # the schema's writes were found (patients, sessions, trials, ...)
+    answered = {}
+    for method, template, _media in operations:
+        path = template.format(**ids)
+        for what, (body, content_type) in _hostile_bodies().items():
+            response = getattr(client, method)(path, body, content_type=content_type)
+            answered[(method, template, what)] = response.status_code
+            # A multipart field's text is only a string to the API (a PATCH may ignore it: 200).
+            lowest = 200 if content_type.startswith("multipart/") else 400
+            assert lowest <= response.status_code < 500, (method, template, what, response.status_code)
+            assert response["Content-Type"].startswith("application/json"), (method, template, what)
+    assert any(code == 413 for code in answered.values())

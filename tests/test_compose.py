@@ -213,7 +213,7 @@ def _a_patients_session(api: Client) -> tuple[int, int]:
 def _downloads(api: Client, patient_id: int, trial_id: int) -> None:
     results = api.get(f"/api/v1/trials/{trial_id}/results/")
     assert results.status_code == 200
-    assert results.json()["repetitions"]["count"]["estimated"] > 0
+    assert results.json()["reps"]["estimated"] > 0
     csv = api.get(f"/api/v1/patients/{patient_id}/progress/?format=csv")
     assert csv.status_code == 200
     assert csv.headers["Content-Type"].startswith("text/csv")
@@ -231,8 +231,8 @@ def _each_ran_once(stack: Stack, trial_ids: list[int]) -> None:
 
 
 def _kill_a_worker_mid_trial(stack: Stack, api: Client, session_id: int, bundle: Path) -> str:
-    """Four trials for two workers; the worker running one is killed; the other finishes them all."""
-    batch = [api.upload(session_id, bundle) for _ in range(4)]
+    """Eight trials for two workers; the one running a trial is killed; every trial is still done once."""
+    batch = [api.upload(session_id, bundle) for _ in range(8)]
     hosts = _worker_hosts(stack)
     deadline = time.monotonic() + PATIENCE_S
     busy: list[str] = []
@@ -248,10 +248,15 @@ def _kill_a_worker_mid_trial(stack: Stack, api: Client, session_id: int, bundle:
     runs = _runs(stack, batch)
     for trial_id, trial_runs in runs.items():
         assert [status for status, _ in trial_runs].count("done") == 1, (trial_id, trial_runs)
-        assert trial_runs[-1][1] != victim or len(trial_runs) == 1, (trial_id, trial_runs)
-    taken_over = [pk for pk, trial_runs in runs.items() if trial_runs[0][1] == victim and trial_runs[0][0] != "done"]
+    # A trial the victim was running when it died: its run there did not finish, another one did.
+    taken_over = [pk for pk, trial_runs in runs.items() if (trial_runs[0][1], trial_runs[0][0]) == (victim, "running")]
+    taken_over += [pk for pk, trial_runs in runs.items() if trial_runs[0][1] == victim and trial_runs[0][0] == "failed"]
     assert taken_over, runs
-    return f"{len(taken_over)} trial(s) taken over by the other worker, all done {recovered_s:.0f} s after the kill"
+    elsewhere = sum(runs[pk][-1][1] != victim for pk in taken_over)
+    return (
+        f"a worker killed mid-trial: {len(taken_over)} of its trials finished again ({elsewhere} on the other "
+        f"worker); all {len(batch)} done {recovered_s:.0f} s after the kill"
+    )
 
 
 def _restart_web_and_db(stack: Stack, api: Client, trial_ids: list[int], keypoints: int) -> None:

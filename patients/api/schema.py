@@ -18,6 +18,7 @@ _MEANING = {
     "409": "the object's state or another record conflicts with the request",
     "413": "the request is larger than the server's limit",
     "415": "the body's content type is not one this operation takes",
+    "422": "the Idempotency-Key was sent before with another body",
     "429": "too many attempts; wait and retry",
 }
 #: Operations that also answer CSV (``?format=csv``).
@@ -32,6 +33,8 @@ def _codes(path: str, method: str) -> list[str]:
         codes.append("409")
     if method in ("post", "patch"):
         codes += ["413", "415"]
+    if method == "post" and path.endswith("/trials/"):  # the Idempotency-Key of another upload
+        codes.append("422")
     if path.endswith("/auth/token/"):
         codes = ["400", "401", "413", "415", "429"]
     return codes
