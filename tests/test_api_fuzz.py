@@ -72,9 +72,7 @@ def _hostile_bodies() -> dict[str, tuple[bytes, str]]:
         "nested 3,000 deep": (('{"a":' * deep + "1" + "}" * deep).encode(), "application/json"),
         "over the JSON limit": (b'{"notes": "' + b"x" * (11 * 1024 * 1024) + b'"}', "application/json"),
         "a multipart body nested deep in a field": (
-            b'--B\r\nContent-Disposition: form-data; name="session"\r\n\r\n'
-            + b"[" * deep
-            + b"\r\n--B--\r\n",
+            b'--B\r\nContent-Disposition: form-data; name="session"\r\n\r\n' + b"[" * deep + b"\r\n--B--\r\n",
             "multipart/form-data; boundary=B",
         ),
     }
