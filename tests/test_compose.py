@@ -230,16 +230,21 @@ def _each_ran_once(stack: Stack, trial_ids: list[int]) -> None:
         assert runs[0][1] in hosts, (trial_id, runs, hosts)
 
 
+def _a_busy_worker(stack: Stack, batch: list[int]) -> str:
+    """The host of a worker running one of ``batch`` (waits until one runs)."""
+    deadline = time.monotonic() + PATIENCE_S
+    while True:
+        busy = [host for runs in _runs(stack, batch).values() for status, host in runs if status == "running"]
+        if busy:
+            return busy[0]
+        assert time.monotonic() < deadline, "no trial of the batch started"
+
+
 def _kill_a_worker_mid_trial(stack: Stack, api: Client, session_id: int, bundle: Path) -> str:
     """Eight trials for two workers; the one running a trial is killed; every trial is still done once."""
     batch = [api.upload(session_id, bundle) for _ in range(8)]
     hosts = _worker_hosts(stack)
-    deadline = time.monotonic() + PATIENCE_S
-    busy: list[str] = []
-    while not busy:
-        assert time.monotonic() < deadline, "no trial of the batch started"
-        busy = [host for runs in _runs(stack, batch).values() for status, host in runs if status == "running"]
-    victim = busy[0]
+    victim = _a_busy_worker(stack, batch)
     subprocess.run(["docker", "kill", hosts[victim]], check=True, capture_output=True)
     killed_at = time.monotonic()
     trials = api.wait_terminal(batch)
@@ -249,8 +254,7 @@ def _kill_a_worker_mid_trial(stack: Stack, api: Client, session_id: int, bundle:
     for trial_id, trial_runs in runs.items():
         assert [status for status, _ in trial_runs].count("done") == 1, (trial_id, trial_runs)
     # A trial the victim was running when it died: its run there did not finish, another one did.
-    taken_over = [pk for pk, trial_runs in runs.items() if (trial_runs[0][1], trial_runs[0][0]) == (victim, "running")]
-    taken_over += [pk for pk, trial_runs in runs.items() if trial_runs[0][1] == victim and trial_runs[0][0] == "failed"]
+    taken_over = [pk for pk, trial_runs in runs.items() if trial_runs[0][1] == victim and trial_runs[0][0] != "done"]
     assert taken_over, runs
     elsewhere = sum(runs[pk][-1][1] != victim for pk in taken_over)
     return (
