@@ -60,6 +60,8 @@ INSTALLED_APPS = [
     "axes",
     "django_filters",
     "drf_spectacular",
+    # Swagger UI and ReDoc from the app's own static files: /api/docs/ renders with no internet.
+    "drf_spectacular_sidecar",
     "patients",
     "sessions.apps.RehabSessionsConfig",
 ]
@@ -197,7 +199,11 @@ REST_FRAMEWORK = {
     ],
     "DEFAULT_PAGINATION_CLASS": "patients.api.pagination.StrictPageNumberPagination",
     "PAGE_SIZE": 50,
-    "DEFAULT_FILTER_BACKENDS": ["django_filters.rest_framework.DjangoFilterBackend"],
+    "DEFAULT_FILTER_BACKENDS": [
+        "django_filters.rest_framework.DjangoFilterBackend",
+        "patients.api.query.StrictOrderingFilter",
+        "rest_framework.filters.SearchFilter",
+    ],
     "DEFAULT_SCHEMA_CLASS": "drf_spectacular.openapi.AutoSchema",
     "UNAUTHENTICATED_USER": None,
     "EXCEPTION_HANDLER": "patients.api.base.exception_handler",
@@ -212,6 +218,9 @@ SPECTACULAR_SETTINGS = {
     "TITLE": "AclPress API",
     "VERSION": "1",
     "SERVE_INCLUDE_SCHEMA": False,
+    "SWAGGER_UI_DIST": "SIDECAR",
+    "SWAGGER_UI_FAVICON_HREF": "SIDECAR",
+    "REDOC_DIST": "SIDECAR",
     # Patients' involved leg and trials' leg are one choice set: one enum in the schema.
     "ENUM_NAME_OVERRIDES": {"LegEnum": "patients.models.Patient.LEGS"},
     "POSTPROCESSING_HOOKS": [

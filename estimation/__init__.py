@@ -50,7 +50,7 @@ from .io import (
     refuse_unnamed,
     validate_bundle,
 )
-from .io.c3d import AnalogChannel, C3DLayout, trial_channels, write_c3d
+from .io.c3d import AnalogChannel, C3DEvent, C3DLayout, trial_channels, write_c3d
 from .io.tables import read_time_series
 from .machine import Machine
 from .machine_fit import FITTED_FIELDS, CalibrationTrial, MachineFit, calibrate_machine, fitted_fields, with_fit
@@ -66,6 +66,7 @@ __all__ = [
     "METHODS",
     "TREND_LOAD_BW",
     "AnalogChannel",
+    "C3DEvent",
     "C3DLayout",
     "CalibrationTrial",
     "ChangeAgreement",

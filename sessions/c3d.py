@@ -1,7 +1,8 @@
 """A processed trial as a C3D file (``GET /api/v1/trials/{id}/c3d/`` and the trial page's button).
 
-The estimation core writes it (:func:`estimation.write_c3d`): the run's triangulated joints as
-points, and the camera's estimates with the trial's own encoder and force plate as analog channels.
+The estimation core writes it (:func:`estimation.write_c3d`): the estimate's hips on the fitted rail
+and the plausible raw triangulations as points, the camera's estimates with the trial's own encoder
+and force plate as analog channels, and the repetitions as events.
 """
 
 from __future__ import annotations
@@ -36,11 +37,18 @@ def trial_c3d(trial: Trial) -> bytes:
         A stored sensor log no longer reads (it names the file).
     """
     result = trial.current_run.document()
-    times, points, analogs = trial_channels(
+    times, points, analogs, events = trial_channels(
         result, encoder=_sensor(trial, "encoder"), force_plate=_sensor(trial, "force_plate")
     )
     with scratch_dir("c3d") as folder:
         path = Path(folder) / "trial.c3d"
         code = trial.session.patient.code
-        write_c3d(path, point_times=times, points=points, analogs=analogs, description=f"{code} trial {trial.pk}")
+        write_c3d(
+            path,
+            point_times=times,
+            points=points,
+            analogs=analogs,
+            events=events,
+            description=f"{code} trial {trial.pk}",
+        )
         return path.read_bytes()

@@ -70,7 +70,7 @@ def test_an_outsider_gets_404_for_every_object_of_another_clinic(clinic_world, t
     assert outsider.patch(f"/api/v1/patients/{clinic_world['patient_a'].pk}/", {"mass_kg": 1}).status_code == 404
     # Nor can they attach their upload to another clinic's session.
     response = _upload(outsider, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "c.zip"))
-    assert response.status_code == 400 and "session" in response.json()
+    assert response.status_code == 400 and "session" in response.json()["errors"]
 
 
 def test_it_uploads_processes_and_serves_results(clinic_world, trial_bundle, tmp_path, eager) -> None:
@@ -155,11 +155,11 @@ def test_it_creates_patients_in_the_callers_only_clinic(clinic_world) -> None:
     created = owner.post("/api/v1/patients/", {"code": "P02", "group": "aclr", "involved_leg": "right"})
     assert created.status_code == 201 and created.json()["clinic"] == clinic_world["clinic_a"].pk
     duplicate = owner.post("/api/v1/patients/", {"code": "P02", "group": "control"})
-    assert duplicate.status_code == 400 and "code" in duplicate.json()
+    assert duplicate.status_code == 400 and "code" in duplicate.json()["errors"]
     foreign = owner.post("/api/v1/patients/", {"code": "X", "group": "control", "clinic": clinic_world["clinic_b"].pk})
-    assert foreign.status_code == 400 and "clinic" in foreign.json()
+    assert foreign.status_code == 400 and "clinic" in foreign.json()["errors"]
     no_leg = owner.post("/api/v1/patients/", {"code": "P03", "group": "aclr"})
-    assert no_leg.status_code == 400 and "involved_leg" in no_leg.json()
+    assert no_leg.status_code == 400 and "involved_leg" in no_leg.json()["errors"]
 
 
 def test_it_issues_tokens(clinic_world) -> None:
@@ -183,7 +183,7 @@ def test_a_table_over_its_limit_is_refused_before_extraction(clinic_world, trial
     owner = clinic_world["client"](clinic_world["owner"])
     response = _upload(owner, clinic_world["session_a"], zip_folder(trial_bundle, tmp_path / "visit-3.zip"))
     assert response.status_code == 400
-    assert response.json() == {"keypoints.csv": ["keypoints.csv: is larger than its 146 kB limit"]}
+    assert response.json()["errors"] == {"keypoints.csv": ["keypoints.csv: is larger than its 146 kB limit"]}
     assert Trial.objects.count() == 0
 
 
@@ -196,7 +196,7 @@ def test_a_member_that_trial_json_does_not_name_is_refused(clinic_world, trial_b
     owner = clinic_world["client"](clinic_world["owner"])
     response = _upload(owner, clinic_world["session_a"], zip_folder(bundle, tmp_path / "visit-3.zip"))
     assert response.status_code == 400
-    message = response.json()["visit-3.zip"][0]
+    message = response.json()["errors"]["visit-3.zip"][0]
     assert message == "visit-3.zip: holds files that trial.json does not name: extra.bin; remove them or name them"
     assert Trial.objects.count() == 0
 

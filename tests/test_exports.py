@@ -7,12 +7,13 @@ import datetime
 import io
 import zipfile
 
+import c3d as py_c3d
 import ezc3d
 import numpy as np
 import pytest
 from django.test import Client
 from fhir.resources.R4B.bundle import Bundle
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 from pypdf import PdfReader
 
 from estimation import AnalogChannel, read_time_series, write_c3d
@@ -156,7 +157,7 @@ def test_it_exports_a_trial_as_c3d_with_its_sensors(clinic_world, two_weeks, sma
         handle.write(response.content)
     c3d = ezc3d.c3d(path)
     parameters = c3d["parameters"]
-    assert parameters["POINT"]["LABELS"]["value"] == ["hip_left", "hip_right"]
+    assert parameters["POINT"]["LABELS"]["value"] == ["HIP_RAIL", "hip_left", "hip_right"]
     labels = parameters["ANALOG"]["LABELS"]["value"]
     assert labels == ["DISP_CAMERA", "FORCE_CAMERA", "DISP_ENCODER", "FORCE_PLATE"]
     assert parameters["ANALOG"]["UNITS"]["value"] == ["m", "N", "m", "N"]
@@ -171,11 +172,9 @@ def test_it_exports_a_trial_as_c3d_with_its_sensors(clinic_world, two_weeks, sma
     channel = c3d["data"]["analogs"][0, labels.index("FORCE_PLATE")]
     grid = start + np.arange(channel.size) / rate
     assert_allclose(channel, np.interp(grid, force_t, force), atol=1e-3)  # float32 storage of ~1 kN
-    # The points are the run's triangulated hips (to 0.1 mm rounding plus resampling between frames).
-    hips = c3d["data"]["points"][:3, 0, :].T / 1000.0
+    # The raw hips go along where plausible (to 0.1 mm rounding plus resampling between frames).
+    hips = c3d["data"]["points"][:3, 1, :].T / 1000.0
     frames = trial.current_run.document()["geometry"]["trajectories"]["hip_left"]
-    missing = sum(p is None for p in frames) / len(frames)
-    assert np.isfinite(hips).all(axis=1).mean() >= 1 - 2 * missing - 0.02  # a missing frame blanks its two gaps
     # Each exported point is the stored frames' linear interpolation at its time: 0.1 mm rounding
     # and float32 millimetres. (Medians of the two disagreed by 3 cm in depth, whose noise is tens
     # of centimetres, once the hips' pixels were steadied: the check now compares point by point.)
@@ -298,3 +297,57 @@ def test_the_redcap_export_takes_the_same_queries_however_many_trials(
         trial.save()
     with django_assert_num_queries(4):
         assert client.get("/api/v1/cohort/redcap/").status_code == 200
+
+
+def _both_readers(path: str) -> tuple[dict, dict]:
+    """The file as ezc3d and as the independent ``c3d`` package read it: points, residuals, analogs, events."""
+    e = ezc3d.c3d(path)
+    event = e["parameters"]["EVENT"]
+    first = {
+        "points": e["data"]["points"][:3].transpose(2, 1, 0),  # frame, point, xyz
+        "residuals": e["data"]["meta_points"]["residuals"][0].T,
+        "analogs": e["data"]["analogs"][0].T,  # sample, channel
+        "events": sorted(zip(event["CONTEXTS"]["value"], event["TIMES"]["value"][1].tolist(), strict=True)),
+        "labels": e["parameters"]["POINT"]["LABELS"]["value"],
+    }
+    with open(path, "rb") as handle:
+        reader = py_c3d.Reader(handle)
+        frames = list(reader.read_frames())
+        times = reader.get("EVENT:TIMES").float_array
+        contexts = [c.strip() for c in reader.get("EVENT:CONTEXTS").string_array]
+        second = {
+            "points": np.stack([points[:, :3] for _, points, _ in frames]),
+            "residuals": np.stack([points[:, 3] for _, points, _ in frames]),
+            "analogs": np.concatenate([analog.T for _, _, analog in frames]),
+            "events": sorted(zip(contexts, times[:, 1].astype(float).tolist(), strict=True)),
+            "labels": [label.strip() for label in reader.point_labels],
+        }
+    return first, second
+
+
+def test_two_independent_c3d_readers_agree_and_the_rail_point_moves_like_a_sled(clinic_world, two_weeks) -> None:
+    """Regression: the points were raw triangulations (depth tens of metres off, jumps of 35-55 cm a frame),
+    missing points had residual 0, and there were no events."""
+    trial = two_weeks["left1"]
+    path = "/tmp/aclpress-test-two-readers.c3d"
+    with open(path, "wb") as handle:
+        handle.write(clinic_world["client"](clinic_world["owner"]).get(f"/api/v1/trials/{trial.pk}/c3d/").content)
+    first, second = _both_readers(path)
+    assert first["labels"] == second["labels"] == ["HIP_RAIL", "hip_left", "hip_right"]
+    missing = first["residuals"] < 0
+    assert_array_equal(missing, second["residuals"] < 0)
+    assert np.all(np.isnan(first["points"][missing])) and np.all(second["residuals"][missing] == -1)
+    # Valid points agree to float32's resolution of millimetres (2 km is stored to 0.1 mm).
+    assert_allclose(first["points"][~missing], second["points"][~missing], atol=0.1)
+    assert_allclose(first["analogs"], second["analogs"], rtol=1e-6, atol=1e-6)
+    assert [c for c, _ in first["events"]] == [c for c, _ in second["events"]]
+    assert_allclose([t for _, t in first["events"]], [t for _, t in second["events"]], atol=1e-5)  # float32 seconds
+    repetitions = trial.current_run.document()["repetitions"]
+    assert len(first["events"]) == len(repetitions) > 0
+    assert {context for context, _ in first["events"]} <= {"Counted", "Incomplete"}
+    # The estimate moves like the sled: never faster than 2 m/s (a leg press moves at most about 1 m/s).
+    rate = ezc3d.c3d(path)["parameters"]["POINT"]["RATE"]["value"][0]
+    rail = first["points"][:, 0, :] / 1000.0
+    assert np.isfinite(rail).all(axis=1).mean() > 0.95
+    steps = np.linalg.norm(np.diff(rail, axis=0), axis=1)
+    assert np.nanmax(steps) * rate < 2.0

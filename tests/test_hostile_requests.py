@@ -62,7 +62,7 @@ def test_it_answers_a_deeply_nested_trial_json_with_a_400_naming_it(clinic_world
         clinic_world["client"](clinic_world["owner"]), clinic_world["session_a"], zip_folder(bad, tmp_path / "d.zip")
     )
     assert response.status_code == 400
-    assert "trial.json" in response.json() and "nest" in json.dumps(response.json())
+    assert "trial.json" in response.json()["errors"] and "nest" in response.json()["detail"]
     assert Trial.objects.count() == 0
 
 
@@ -130,7 +130,7 @@ def test_a_named_frames_csv_is_validated_even_when_the_keypoints_carry_their_tim
         clinic_world["client"](clinic_world["owner"]), clinic_world["session_a"], zip_folder(bad, tmp_path / "f.zip")
     )
     assert response.status_code == 400
-    assert "frames.csv" in response.json(), response.json()
+    assert "frames.csv" in response.json()["errors"], response.json()
     assert Trial.objects.count() == 0
 
 
@@ -142,7 +142,7 @@ def test_a_traversal_error_names_the_clients_zip(clinic_world, tmp_path) -> None
         zf.writestr("../../etc/passwd", "x")
     response = _upload(clinic_world["client"](clinic_world["owner"]), clinic_world["session_a"], archive)
     assert response.status_code == 400
-    assert list(response.json()) == ["visit-3.zip"]
+    assert list(response.json()["errors"]) == ["visit-3.zip"]
 
 
 def test_the_members_list_validates_its_clinic_filter(clinic_world) -> None:
@@ -180,5 +180,5 @@ def test_a_reused_idempotency_key_with_another_body_is_a_422(clinic_world, trial
         owner, clinic_world["session_a"], zip_folder(other, tmp_path / "c.zip"), **{"Idempotency-Key": "k1"}
     )
     assert changed.status_code == 422
-    assert "Idempotency-Key" in changed.json()
+    assert "Idempotency-Key" in changed.json()["errors"]
     assert Trial.objects.count() == 1

@@ -318,4 +318,4 @@ def test_the_progress_endpoint_charts_the_repeatable_peak_when_asked(clinic_worl
         100 * 20 / 730, rel=1e-9
     )
     response = owner.get(url + "?peak=largest")
-    assert response.status_code == 400 and "peak" in response.json()
+    assert response.status_code == 400 and "peak" in response.json()["errors"]

@@ -94,7 +94,7 @@ def test_a_clinic_admin_manages_the_clinics_members(clinic_world) -> None:
     owner = clinic_world["client"](clinic_world["owner"])
     clinic = clinic_world["clinic_a"].pk
     weak = owner.post("/api/v1/members/", {"clinic": clinic, "username": "newbie", "password": "12345678"})
-    assert weak.status_code == 400 and "password" in weak.json()
+    assert weak.status_code == 400 and "password" in weak.json()["errors"]
     added = owner.post(
         "/api/v1/members/",
         {"clinic": clinic, "username": "newbie", "password": "a-long-new-pass-9", "role": "therapist"},

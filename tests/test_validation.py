@@ -26,7 +26,7 @@ def _owner(world):
 )
 def test_it_refuses_machine_values_outside_their_bounds(clinic_world, field: str, value) -> None:
     response = _owner(clinic_world).post("/api/v1/machines/", {"name": "M2", field: value}, format="json")
-    assert response.status_code == 400 and field in response.json()
+    assert response.status_code == 400 and field in response.json()["errors"]
     assert not Machine.objects.filter(name="M2").exists()
 
 
@@ -45,13 +45,13 @@ def test_it_stores_null_pose_regions_as_none(clinic_world) -> None:
 )
 def test_it_refuses_patient_values_out_of_sense(clinic_world, field: str, value) -> None:
     response = _owner(clinic_world).patch(f"/api/v1/patients/{clinic_world['patient_a'].pk}/", {field: value})
-    assert response.status_code == 400 and field in response.json()
+    assert response.status_code == 400 and field in response.json()["errors"]
 
 
 @pytest.mark.parametrize(("field", "value"), [("week", 53), ("week", 2147483648), ("body_mass_kg", -1)])
 def test_it_refuses_session_values_out_of_range(clinic_world, field: str, value) -> None:
     response = _owner(clinic_world).patch(f"/api/v1/sessions/{clinic_world['session_a'].pk}/", {field: value})
-    assert response.status_code == 400 and field in response.json()
+    assert response.status_code == 400 and field in response.json()["errors"]
 
 
 def test_it_keeps_one_session_per_patient_and_week(clinic_world, client) -> None:
@@ -60,7 +60,7 @@ def test_it_keeps_one_session_per_patient_and_week(clinic_world, client) -> None
     response = _owner(clinic_world).post(
         "/api/v1/sessions/", {"patient": patient.pk, "week": 1, "date": "2026-01-12"}, format="json"
     )
-    assert response.status_code == 400 and "week" in response.json()
+    assert response.status_code == 400 and "week" in response.json()["errors"]
     client.force_login(clinic_world["owner"])
     page = client.post(f"/patients/{patient.pk}/sessions/new/", {"week": 1, "date": "2026-01-12"})
     assert page.status_code == 200 and "already has a session in week 1" in page.content.decode()

@@ -5,6 +5,10 @@ C3D holds points sampled at one rate and analog channels at an integer multiple 
 the video frame rate"). A camera's frame times and a sensor's sample times are irregular, so
 both are resampled, linearly, onto the file's uniform grids; each channel's native rate is
 said in its description. The file is written by ``ezc3d`` (Michaud & Begon, JOSS 2021).
+
+A missing point carries residual -1 (the User Guide's "invalid" sample), every analog channel
+an explicit SCALE 1 and OFFSET 0 (the values are stored as floats, in their own units), and the
+repetitions go to the EVENT group.
 """
 
 from __future__ import annotations
@@ -20,6 +24,22 @@ from ..scoring import encoder_displacement
 
 #: C3D's convention for point coordinates (every reader above expects millimetres).
 POINT_UNIT = "mm"
+#: How far a triangulated hip may lie from the fitted rail line (m) and beyond the travelled range
+#: along it to be written: half a pelvis width (about 0.18 m) plus triangulation error. Farther,
+#: a two-view triangulation went wrong (depth tens of metres off), and the frame is left missing.
+PLAUSIBLE_OFF_RAIL_M = 0.3
+#: The label of the estimate's point: the hips' midpoint on the fitted rail.
+RAIL_POINT = "HIP_RAIL"
+
+
+@dataclass(frozen=True)
+class C3DEvent:
+    """A moment of the trial (s, on the camera clock): C3D's EVENT group, grouped by ``context``."""
+
+    label: str
+    context: str
+    time_s: float
+    description: str = ""
 
 
 @dataclass(frozen=True)
@@ -64,6 +84,7 @@ def write_c3d(
     point_times: np.ndarray,
     points: dict[str, np.ndarray],
     analogs: list[AnalogChannel],
+    events: tuple[C3DEvent, ...] | list[C3DEvent] = (),
     description: str = "",
 ) -> C3DLayout:
     """Write triangulated joints as C3D points and sensor series as analog channels.
@@ -82,6 +103,8 @@ def write_c3d(
         Sensor series on the camera clock. The analog rate is the smallest whole multiple of the
         point rate at or above the fastest channel's median rate; outside a channel's recording
         its edge value is held.
+    events : sequence of C3DEvent
+        Written to the EVENT group, their times from the first frame (the file's time zero).
     description : str
         Goes to the file's ``ACLPRESS:DESCRIPTION`` parameter.
 
@@ -107,19 +130,31 @@ def write_c3d(
     parameters["POINT"]["UNITS"]["value"] = [POINT_UNIT]
     data = np.zeros((4, len(points), frames))
     for k, xyz in enumerate(points.values()):
-        # ezc3d writes a NaN coordinate as C3D's missing point (residual -1) and reads it back as NaN.
         data[:3, k, :] = (_resample_points(times, np.asarray(xyz, dtype=float), grid) * 1000.0).T
         data[3, k, :] = 1.0
     c3d["data"]["points"] = data
+    # Residual -1 marks a missing point for every reader; 0, a valid one with no residual computed.
+    c3d["data"]["meta_points"]["residuals"] = np.where(np.isnan(data[:1]), -1.0, 0.0)
     parameters["ANALOG"]["RATE"]["value"] = [analog_rate]
     parameters["ANALOG"]["LABELS"]["value"] = [a.label for a in analogs]
     parameters["ANALOG"]["UNITS"]["value"] = [a.unit for a in analogs]
     described = [f"{a.description} (recorded near {a.native_rate_hz:.1f} Hz, resampled)".strip() for a in analogs]
     parameters["ANALOG"]["DESCRIPTIONS"]["value"] = described
+    parameters["ANALOG"]["SCALE"]["value"] = [1.0] * len(analogs)
+    parameters["ANALOG"]["OFFSET"]["value"] = [0] * len(analogs)
     signals = np.zeros((1, len(analogs), analog_grid.size))
     for k, channel in enumerate(analogs):
         signals[0, k] = np.interp(analog_grid, channel.time_s, channel.values)
     c3d["data"]["analogs"] = signals
+    for event in events:
+        since_start = float(event.time_s - times[0])
+        minutes = int(since_start // 60)
+        c3d.add_event(
+            [minutes, since_start - 60 * minutes],
+            context=event.context,
+            label=event.label,
+            description=event.description,
+        )
     c3d.add_parameter("ACLPRESS", "START_TIME_S", [float(times[0])])
     c3d.add_parameter("ACLPRESS", "DESCRIPTION", [description or "AclPress trial"])
     c3d.write(str(path))
@@ -131,13 +166,17 @@ def trial_channels(
     *,
     encoder: tuple[np.ndarray, np.ndarray] | None,
     force_plate: tuple[np.ndarray, np.ndarray] | None,
-) -> tuple[np.ndarray, dict[str, np.ndarray], list[AnalogChannel]]:
-    """A result document's joints and a trial's sensor logs as C3D points and analog channels.
+) -> tuple[np.ndarray, dict[str, np.ndarray], list[AnalogChannel], list[C3DEvent]]:
+    """A result document as C3D points, analog channels and events, with the trial's sensor logs.
 
-    The sensors are moved to the camera clock with the result's ``clock_offset_s`` (sensor time
-    minus camera time) and the encoder's counts become sled displacement with the machine the run
-    used. The camera's estimated displacement and force go along as analog channels, so a tool
-    can compare them with the machine's.
+    Points: :data:`RAIL_POINT`, the estimate (:func:`rail_positions`), and the raw two-view
+    triangulations of the hips (``hip_left``, ``hip_right``) only where they lie within
+    :data:`PLAUSIBLE_OFF_RAIL_M` of the rail and its travelled range. The sensors are moved to the
+    camera clock with the result's ``clock_offset_s`` (sensor time minus camera time), and the
+    encoder's counts become sled displacement with the machine the run used. The camera's estimated
+    displacement and force go along as analog channels, so a tool can compare them with the
+    machine's. Events: each counted repetition's start (context ``Counted``), and each push the
+    rule does not count or the table flags incomplete (context ``Incomplete``).
 
     Raises
     ------
@@ -147,11 +186,19 @@ def trial_channels(
     block = (result.get("geometry") or {}).get("trajectories")
     if not block or len(block["time_s"]) < 2:
         raise ValueError("this result holds no per-frame joint positions; process the trial again to export it")
-    points = {
+    times = np.asarray(block["time_s"], dtype=float)
+    raw = {
         name: np.array([p if p is not None else [np.nan] * 3 for p in series], dtype=float).reshape(-1, 3)
         for name, series in block.items()
         if name != "time_s"
     }
+    points = {}
+    rail = rail_positions(result, times, raw)
+    if rail is not None:
+        points[RAIL_POINT] = rail
+        points |= {name: _plausible(xyz, result, rail) for name, xyz in raw.items()}
+    else:
+        points |= raw
     offset = float(result.get("clock_offset_s") or 0.0)
     analogs = _camera_channels(result)
     if encoder is not None:
@@ -163,7 +210,57 @@ def trial_channels(
     if force_plate is not None:
         t, force = force_plate
         analogs.append(AnalogChannel("FORCE_PLATE", "N", t - offset, force, "foot-plate normal force"))
-    return np.asarray(block["time_s"], dtype=float), points, analogs
+    return times, points, analogs, repetition_events(result)
+
+
+def rail_positions(result: dict, times: np.ndarray, raw: dict[str, np.ndarray]) -> np.ndarray | None:
+    """The hips' midpoint on the fitted rail at ``times`` (m, the calibration's world frame), or ``None``.
+
+    The estimated displacement ``d(t)`` (what the force is computed from) placed on the rail line
+    ``origin + s direction``: ``s = sign * d(t) + c``, the sign and the offset ``c`` (a median) those
+    of the raw hips' midpoint projected on the line. ``None`` where the result has no line (the
+    paper's method fits a plane) or no frame has both hips.
+    """
+    line = (result.get("geometry") or {}).get("line")
+    hips = [raw[name] for name in ("hip_left", "hip_right") if name in raw]
+    if not line or len(hips) != 2:
+        return None
+    origin, direction = np.asarray(line["origin_m"], dtype=float), np.asarray(line["direction"], dtype=float)
+    along = (0.5 * (hips[0] + hips[1]) - origin) @ direction
+    shown = np.array([np.nan if v is None else v for v in result["displacement"]["estimated_m"]], dtype=float)
+    known = np.isfinite(shown)
+    if known.sum() < 2:
+        return None
+    d = np.interp(times, np.asarray(result["displacement"]["time_s"], dtype=float)[known], shown[known])
+    both = np.isfinite(along) & np.isfinite(d)
+    if both.sum() < 2:
+        return None
+    sign = 1.0 if np.cov(along[both], d[both])[0, 1] >= 0 else -1.0
+    s = sign * d + float(np.median(along[both] - sign * d[both]))
+    return origin + s[:, None] * direction
+
+
+def _plausible(xyz: np.ndarray, result: dict, rail: np.ndarray) -> np.ndarray:
+    """``xyz`` where it lies near the rail and its travelled range; missing (nan) elsewhere."""
+    line = result["geometry"]["line"]
+    origin, direction = np.asarray(line["origin_m"], dtype=float), np.asarray(line["direction"], dtype=float)
+    along = (xyz - origin) @ direction
+    off = np.linalg.norm((xyz - origin) - along[:, None] * direction, axis=1)
+    travelled = (rail - origin) @ direction
+    low, high = np.nanmin(travelled) - PLAUSIBLE_OFF_RAIL_M, np.nanmax(travelled) + PLAUSIBLE_OFF_RAIL_M
+    with np.errstate(invalid="ignore"):
+        near = (off <= PLAUSIBLE_OFF_RAIL_M) & (along >= low) & (along <= high)
+    return np.where(near[:, None], xyz, np.nan)
+
+
+def repetition_events(result: dict) -> list[C3DEvent]:
+    """Each push of the result's repetition table at its start: ``Counted`` or ``Incomplete``."""
+    events = []
+    for number, rep in enumerate(result.get("repetitions") or [], start=1):
+        counted = bool(rep.get("counted")) and "incomplete" not in (rep.get("flags") or ())
+        context = "Counted" if counted else "Incomplete"
+        events.append(C3DEvent("Push start", context, float(rep["start_s"]), f"repetition {number}"))
+    return events
 
 
 def _camera_channels(result: dict) -> list[AnalogChannel]:

@@ -21,6 +21,7 @@ from rest_framework.response import Response
 
 from .authentication import token_expired
 from .parsers import BoundedJSONParser
+from .query import StrictQueryMixin
 
 
 class _Credentials(AuthTokenSerializer):
@@ -30,7 +31,7 @@ class _Credentials(AuthTokenSerializer):
     )
 
 
-class TokenView(ObtainAuthToken):
+class TokenView(StrictQueryMixin, ObtainAuthToken):
     permission_classes = [AllowAny]
     parser_classes = [BoundedJSONParser, FormParser, MultiPartParser]
     serializer_class = _Credentials

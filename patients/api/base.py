@@ -19,10 +19,11 @@ from rest_framework.renderers import JSONRenderer
 from rest_framework.response import Response
 from rest_framework.views import exception_handler as drf_exception_handler
 
+from patients.api.query import StrictQueryMixin
 from patients.models import AuditEvent, Clinic, clinic_ids
 
 
-class ClinicScopedViewSet(viewsets.GenericViewSet):
+class ClinicScopedViewSet(StrictQueryMixin, viewsets.GenericViewSet):
     #: Attribute path from an object to its patient for the audit log (``None``: not patient data).
     patient_path: str | None = None
 
@@ -53,7 +54,35 @@ def exception_handler(exc, context):
     media = getattr(request, "accepted_media_type", None) or ""
     if request is not None and not media.startswith(("application/json", "text/html")):
         request.accepted_renderer, request.accepted_media_type = JSONRenderer(), "application/json"
-    return drf_exception_handler(exc, context)
+    response = drf_exception_handler(exc, context)
+    if response is not None:
+        response.data = error_body(response.data)
+    return response
+
+
+def error_body(data) -> dict:
+    """Every 4xx in one shape: ``{"detail": sentence, "errors": {field: [messages]}}``.
+
+    ``detail`` is always there, a sentence a person can read (the first problem, named by its
+    field); ``errors`` comes with a request that was invalid, every problem by field, as DRF's
+    serializers report them (``non_field_errors`` for one that names no field).
+    """
+    if isinstance(data, dict) and set(data) <= {"detail"}:
+        return {"detail": str(data.get("detail", ""))}
+    errors = data if isinstance(data, dict) else {"non_field_errors": data}
+    return {"detail": _first_problem(errors), "errors": errors}
+
+
+def _first_problem(errors, field: str = "") -> str:
+    if isinstance(errors, dict):
+        name, value = next(iter(errors.items()), ("", ""))
+        inner = name if not field else f"{field}.{name}"
+        return _first_problem(value, "" if name == "non_field_errors" else inner)
+    if isinstance(errors, list | tuple):
+        return _first_problem(errors[0], field) if errors else field
+    message = str(errors)
+    # A file's own errors start with its name already ("keypoints.csv row 12: ...").
+    return f"{field}: {message}" if field and not message.startswith(field) else message
 
 
 class Conflict(APIException):

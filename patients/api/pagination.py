@@ -6,13 +6,26 @@ from rest_framework.exceptions import ValidationError
 from rest_framework.pagination import PageNumberPagination
 
 
+def _whole(value: str, low: int, high: int) -> bool:
+    return value.isascii() and value.isdigit() and low <= int(value) <= high
+
+
 class StrictPageNumberPagination(PageNumberPagination):
-    """``?page=`` must be a whole number from 1 (a 400 otherwise); a page past the end is a 404."""
+    """``?page=`` a whole number from 1, ``?page_size=`` one from 1 to 200, else a 400; past the end, a 404."""
+
+    page_size_query_param = "page_size"
+    #: The most rows one page may hold: a client asking for more pages through them.
+    max_page_size = 200
 
     def paginate_queryset(self, queryset, request, view=None):
         page = request.query_params.get(self.page_query_param)
-        if page is not None and not (page.isascii() and page.isdigit() and 0 < int(page) < 2**31):
-            raise ValidationError({self.page_query_param: "must be a whole number from 1"})
+        if page is not None and not _whole(page, 1, 2**31 - 1):
+            raise ValidationError({self.page_query_param: ["must be a whole number from 1"]})
+        size = request.query_params.get(self.page_size_query_param)
+        if size is not None and not _whole(size, 1, self.max_page_size):
+            raise ValidationError(
+                {self.page_size_query_param: [f"must be a whole number from 1 to {self.max_page_size}"]}
+            )
         return super().paginate_queryset(queryset, request, view)
 
     def get_schema_operation_parameters(self, view):
@@ -20,4 +33,6 @@ class StrictPageNumberPagination(PageNumberPagination):
         for parameter in parameters:
             if parameter["name"] == self.page_query_param:
                 parameter["schema"].update({"minimum": 1, "maximum": 2**31 - 1})
+            if parameter["name"] == self.page_size_query_param:
+                parameter["schema"].update({"minimum": 1, "maximum": self.max_page_size})
         return parameters

@@ -7,10 +7,21 @@ uniqueness conflict); clients and schemathesis read the schema for which codes t
 
 from __future__ import annotations
 
-_ERROR = {
-    "description": "",
-    "content": {"application/json": {"schema": {"type": "object", "additionalProperties": True}}},
+#: Every error's body (``patients.api.base.error_body``): a sentence, and the problems by field.
+_ERROR_SCHEMA = {
+    "type": "object",
+    "required": ["detail"],
+    "properties": {
+        "detail": {"type": "string", "description": "the first problem, as a sentence"},
+        "errors": {
+            "type": "object",
+            "additionalProperties": True,
+            "description": "an invalid request's problems by field: a list of messages each",
+        },
+    },
+    "additionalProperties": True,
 }
+_ERROR = {"description": "", "content": {"application/json": {"schema": _ERROR_SCHEMA}}}
 _MEANING = {
     "400": "a field, file or query parameter is invalid; the body names it",
     "401": "no credentials, or a wrong or expired token",

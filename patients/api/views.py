@@ -8,6 +8,7 @@ from rest_framework.response import Response
 
 from patients.api.base import ClinicScopedModelViewSet, ClinicScopedViewSet
 from patients.api.filters import AuditEventFilter, MachineFilter, MembershipFilter, PatientFilter
+from patients.api.query import StrictQueryMixin
 from patients.api.serializers import (
     ClinicSerializer,
     MachineSerializer,
@@ -22,6 +23,7 @@ class ClinicViewSet(mixins.ListModelMixin, mixins.RetrieveModelMixin, mixins.Upd
 
     queryset = Clinic.objects.select_related("default_machine")
     serializer_class = ClinicSerializer
+    ordering_fields = ["id", "name"]
     http_method_names = ["get", "patch", "head", "options"]
     admin_actions = {"partial_update"}
 
@@ -36,6 +38,7 @@ class MachineViewSet(
     queryset = Machine.objects.all()
     serializer_class = MachineSerializer
     filterset_class = MachineFilter
+    ordering_fields = ["id", "name"]
     http_method_names = ["get", "post", "patch", "head", "options"]
     admin_actions = {"create", "partial_update"}
 
@@ -52,6 +55,8 @@ class PatientViewSet(ClinicScopedModelViewSet):
     queryset = Patient.objects.select_related("clinic")
     serializer_class = PatientSerializer
     filterset_class = PatientFilter
+    ordering_fields = ["id", "code", "modified"]
+    search_fields = ["code"]
     patient_path = ""
     admin_actions = {"destroy", "restore"}
 
@@ -82,11 +87,12 @@ class AuditEventSerializer(serializers.ModelSerializer):
         fields = ["id", "at", "user", "clinic", "patient", "patient_code", "action", "what"]
 
 
-class AuditEventViewSet(mixins.ListModelMixin, viewsets.GenericViewSet):
+class AuditEventViewSet(StrictQueryMixin, mixins.ListModelMixin, viewsets.GenericViewSet):
     """The audit log of the clinics where the caller is a clinic admin."""
 
     serializer_class = AuditEventSerializer
     filterset_class = AuditEventFilter
+    ordering_fields = ["id", "at"]
 
     def get_queryset(self):
         admin_of = Membership.objects.filter(user=self.request.user, role=Membership.ADMIN).values("clinic_id")
@@ -94,6 +100,7 @@ class AuditEventViewSet(mixins.ListModelMixin, viewsets.GenericViewSet):
 
 
 class MembershipViewSet(
+    StrictQueryMixin,
     mixins.ListModelMixin,
     mixins.RetrieveModelMixin,
     mixins.CreateModelMixin,
@@ -110,6 +117,7 @@ class MembershipViewSet(
 
     serializer_class = MembershipSerializer
     filterset_class = MembershipFilter
+    ordering_fields = ["id", "role"]
     http_method_names = ["get", "post", "patch", "delete", "head", "options"]
 
     def get_queryset(self):

@@ -15,6 +15,7 @@ from rest_framework.response import Response
 from rest_framework.views import APIView
 
 from patients.api.base import ClinicScopedViewSet
+from patients.api.query import StrictQueryMixin
 from patients.models import AuditEvent, Patient, clinic_ids
 from sessions.api.renderers import CSVFileRenderer, FHIRRenderer, PDFRenderer, ZipRenderer
 from sessions.exports import attachment
@@ -60,7 +61,7 @@ class PatientExportViewSet(ClinicScopedViewSet):
         return [FHIRRenderer(), JSONRenderer()]
 
 
-class CohortRedcapView(APIView):
+class CohortRedcapView(StrictQueryMixin, APIView):
     """REDCap's longitudinal import of the caller's clinics (``?clinic=`` for one): records and data dictionary.
 
     A zip of both CSVs by default; ``?file=records`` or ``?file=dictionary`` for one of them.
@@ -68,6 +69,7 @@ class CohortRedcapView(APIView):
 
     renderer_classes = [ZipRenderer, CSVFileRenderer]
     FILES = ("records", "dictionary")
+    query_parameters = {"get": ("clinic", "file")}
 
     @extend_schema(
         parameters=[OpenApiParameter("clinic", int), OpenApiParameter("file", str, enum=list(FILES))],

@@ -17,8 +17,9 @@ class SessionFilter(StrictFilterSet):
 
 class TrialFilter(StrictFilterSet):
     session = IdFilter()
+    patient = IdFilter(field_name="session__patient")
     modified_since = SaneIsoDateTimeFilter(field_name="modified", lookup_expr="gte")
 
     class Meta:
         model = Trial
-        fields = ["session", "status", "leg", "modified_since"]
+        fields = ["session", "patient", "status", "leg", "modified_since"]

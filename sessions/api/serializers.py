@@ -20,6 +20,7 @@ class SessionSerializer(ClinicScopedModelSerializer):
 TRIAL_FIELDS = [
     "id",
     "session",
+    "patient",
     "leg",
     "load_fraction_bw",
     "weight_mass_kg",
@@ -37,6 +38,8 @@ TRIAL_FIELDS = [
 
 class TrialSerializer(serializers.ModelSerializer):
     session = ScopedRelatedField(Session)
+    #: The session's patient, so a client lists and filters a patient's trials without a join.
+    patient = serializers.IntegerField(source="session.patient_id", read_only=True)
     machine = ScopedRelatedField(Machine, required=False, allow_null=True)
 
     class Meta:

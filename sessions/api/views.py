@@ -13,6 +13,7 @@ from rest_framework.views import APIView
 
 from estimation import InputError
 from patients.api.base import AuditedMixin, ClinicScopedModelViewSet, ClinicScopedViewSet, Conflict
+from patients.api.query import StrictQueryMixin
 from patients.models import AuditEvent, Patient
 from sessions.api.exports import requested_clinics
 from sessions.api.filters import SessionFilter, TrialFilter
@@ -37,6 +38,7 @@ class PatientProgressViewSet(ClinicScopedViewSet):
     queryset = Patient.objects.all()
     patient_path = ""
     renderer_classes = [JSONRenderer, BrowsableAPIRenderer, CSVRenderer]
+    query_parameters = {"retrieve": ("load", "leg", "peak")}
 
     @extend_schema(
         parameters=[
@@ -71,6 +73,7 @@ class SessionViewSet(ClinicScopedModelViewSet):
     queryset = Session.objects.select_related("patient")
     serializer_class = SessionSerializer
     filterset_class = SessionFilter
+    ordering_fields = ["id", "date", "week"]
     patient_path = "patient"
     admin_actions = {"destroy"}
 
@@ -134,6 +137,7 @@ class TrialViewSet(
     queryset = Trial.objects.select_related("session")
     serializer_class = TrialSerializer
     filterset_class = TrialFilter
+    ordering_fields = ["id", "created", "modified", "processed_at", "status"]
     patient_path = "session.patient"
     http_method_names = ["get", "post", "delete", "head", "options"]
     admin_actions = {"destroy"}
@@ -222,10 +226,11 @@ class TrialViewSet(
         return attachment(body, f"aclpress-trial-{trial.pk}.c3d", C3DRenderer.media_type)
 
 
-class CohortSummaryView(APIView):
+class CohortSummaryView(StrictQueryMixin, APIView):
     """Table I and the cohort trends over the caller's clinics (``?clinic=`` for one); ``?format=csv``."""
 
     renderer_classes = [JSONRenderer, BrowsableAPIRenderer, CSVRenderer]
+    query_parameters = {"get": ("clinic",)}
 
     @extend_schema(parameters=[OpenApiParameter("clinic", int)], responses={200: dict})
     def get(self, request):
