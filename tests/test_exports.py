@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import datetime
 import io
+import re
 import zipfile
 
 import c3d as py_c3d
@@ -193,13 +194,18 @@ def test_a_trial_without_results_has_no_c3d(clinic_world, trial_bundle) -> None:
     assert response.status_code == 409 and response["Content-Type"] == "application/json"
 
 
-def _redcap(client, query: str = "") -> tuple[list[dict], list[dict]]:
+REDCAP_FILES = ("records", "dictionary", "arms", "events", "mapping")
+
+
+def _redcap(client, query: str = "") -> dict[str, list[dict]]:
     response = client.get(f"/api/v1/cohort/redcap/{query}")
     assert response.status_code == 200 and response["Content-Type"] == "application/zip"
     archive = zipfile.ZipFile(io.BytesIO(response.content))
-    records = list(csv.DictReader(io.StringIO(archive.read("aclpress_redcap_records.csv").decode())))
-    dictionary = list(csv.DictReader(io.StringIO(archive.read("aclpress_redcap_dictionary.csv").decode())))
-    return records, dictionary
+    assert sorted(archive.namelist()) == sorted(f"aclpress_redcap_{name}.csv" for name in REDCAP_FILES)
+    return {
+        name: list(csv.DictReader(io.StringIO(archive.read(f"aclpress_redcap_{name}.csv").decode())))
+        for name in REDCAP_FILES
+    }
 
 
 def _obeys(rule: dict, value: str) -> None:
@@ -207,7 +213,9 @@ def _obeys(rule: dict, value: str) -> None:
     kind = rule["Text Validation Type OR Show Slider Number"]
     if kind == "integer":
         assert str(int(value)) == value, value
-    elif kind == "number":
+    elif kind in ("number", "number_1dp"):
+        if kind == "number_1dp":  # REDCap's number_1dp: digits, a point, one digit
+            assert re.fullmatch(r"-?[0-9]+\.[0-9]", value), (rule["Variable / Field Name"], value)
         low, high = rule["Text Validation Min"], rule["Text Validation Max"]
         assert float(low or "-inf") <= float(value) <= float(high or "inf"), (rule["Variable / Field Name"], value)
     elif kind == "date_ymd":
@@ -217,30 +225,55 @@ def _obeys(rule: dict, value: str) -> None:
         assert value in [c.split(",")[0].strip() for c in choices], value
 
 
-def test_it_exports_redcap_records_that_obey_their_data_dictionary(clinic_world, two_weeks) -> None:
-    """No REDCap library works offline, so the import's own rules are checked: the dictionary's
-    fields and validations, record id first, and unique event names."""
-    records, dictionary = _redcap(clinic_world["client"](clinic_world["owner"]))
-    fields = {row["Variable / Field Name"]: row for row in dictionary}
-    assert dictionary[0]["Variable / Field Name"] == "record_id"
+def _consistent_project(files: dict[str, list[dict]]) -> None:
+    """REDCap's import rules for a longitudinal project: dictionary, arms, events, mapping and records agree."""
+    fields = {row["Variable / Field Name"]: row for row in files["dictionary"]}
+    forms = list(dict.fromkeys(row["Form Name"] for row in files["dictionary"]))
+    assert files["dictionary"][0]["Variable / Field Name"] == "record_id"  # first field of the first form
     assert all(name == name.lower() and name.replace("_", "").isalnum() for name in fields)
+    arms = {row["arm_num"] for row in files["arms"]}
+    events = {row["unique_event_name"]: row for row in files["events"]}
+    assert len(events) == len(files["events"]) and all(row["arm_num"] in arms for row in events.values())
+    assert all(re.fullmatch(r"[a-z0-9_]+_arm_[0-9]+", name) for name in events)
+    mapped: dict[str, set[str]] = {}
+    for row in files["mapping"]:
+        assert row["unique_event_name"] in events and row["form"] in forms and row["arm_num"] in arms, row
+        mapped.setdefault(row["unique_event_name"], set()).add(row["form"])
+    assert set(forms) == {form for found in mapped.values() for form in found}  # every instrument is used
+    for record in files["records"]:
+        event = record["redcap_event_name"]
+        assert event in mapped, event
+        for name, value in record.items():
+            if name in ("record_id", "redcap_event_name") or value == "":
+                continue
+            assert fields[name]["Form Name"] in mapped[event], (name, event)  # filled only where designated
+            _obeys(fields[name], value)
+
+
+def test_it_exports_a_complete_redcap_longitudinal_project(clinic_world, two_weeks) -> None:
+    """Regression: no events or instrument-event mapping, baseline fields repeated every week, 13 decimals.
+
+    No REDCap library works offline, so the import's own rules are checked."""
+    files = _redcap(clinic_world["client"](clinic_world["owner"]))
+    _consistent_project(files)
+    records = files["records"]
     assert list(records[0])[:2] == ["record_id", "redcap_event_name"]
-    assert set(records[0]) - {"redcap_event_name"} == set(fields)
+    assert set(records[0]) - {"redcap_event_name"} == {row["Variable / Field Name"] for row in files["dictionary"]}
     assert [(r["record_id"], r["redcap_event_name"]) for r in records] == [
+        ("P01", "baseline_arm_1"),
         ("P01", "week_1_arm_1"),
         ("P01", "week_2_arm_1"),
     ]
-    for record in records:
-        for name, value in record.items():
-            if name != "redcap_event_name" and value != "":
-                _obeys(fields[name], value)
-    week1 = records[0]
+    baseline, week1 = records[0], records[1]
+    assert (baseline["group"], baseline["involved_leg"], baseline["body_mass_kg"]) == ("aclr", "left", "78.1")
+    assert week1["group"] == week1["involved_leg"] == week1["body_mass_kg"] == ""  # baseline fields once
+    assert [e["unique_event_name"] for e in files["events"]] == ["baseline_arm_1", "week_1_arm_1", "week_2_arm_1"]
     run = two_weeks["right1"].current_run
     assert int(week1["reps_est_r50"]) == run.reps_estimated and int(week1["reps_meas_r50"]) == run.reps_measured
-    assert float(week1["peak_est_r50"]) == pytest.approx(run.peak_force_estimated_n, rel=1e-12)
+    assert float(week1["peak_est_r50"]) == pytest.approx(run.peak_force_estimated_n, abs=0.05)  # to 0.1 N
     left = two_weeks["left1"].current_run
     expected = 100 * min(left.reps_measured, run.reps_measured) / max(left.reps_measured, run.reps_measured)
-    assert float(week1["sym_meas_50"]) == pytest.approx(expected, abs=0.005)  # written to 0.01 %
+    assert float(week1["sym_meas_50"]) == pytest.approx(expected, abs=0.05)  # written to 0.1 %
 
 
 def test_it_serves_either_redcap_file_alone(clinic_world, two_weeks) -> None:
@@ -250,6 +283,9 @@ def test_it_serves_either_redcap_file_alone(clinic_world, two_weeks) -> None:
     assert dictionary.content.decode().startswith('"Variable / Field Name"') or dictionary.content.startswith(
         b"Variable"
     )
+    for name in ("events", "mapping", "arms"):
+        one = client.get(f"/api/v1/cohort/redcap/?file={name}")
+        assert one.status_code == 200 and one["Content-Disposition"].endswith(f'aclpress_redcap_{name}.csv"')
     assert client.get("/api/v1/cohort/redcap/?file=everything").status_code == 400
 
 

@@ -62,13 +62,14 @@ class PatientExportViewSet(ClinicScopedViewSet):
 
 
 class CohortRedcapView(StrictQueryMixin, APIView):
-    """REDCap's longitudinal import of the caller's clinics (``?clinic=`` for one): records and data dictionary.
+    """REDCap's longitudinal project of the caller's clinics (``?clinic=`` for one).
 
-    A zip of both CSVs by default; ``?file=records`` or ``?file=dictionary`` for one of them.
+    A zip of the records, the data dictionary, the arms, the events and the instrument-event
+    mapping by default; ``?file=records`` (or another of them) for one CSV.
     """
 
     renderer_classes = [ZipRenderer, CSVFileRenderer]
-    FILES = ("records", "dictionary")
+    FILES = ("records", "dictionary", "arms", "events", "mapping")
     query_parameters = {"get": ("clinic", "file")}
 
     @extend_schema(
@@ -79,15 +80,14 @@ class CohortRedcapView(StrictQueryMixin, APIView):
         ids = requested_clinics(request)
         wanted = request.query_params.get("file")
         if wanted is not None and wanted not in self.FILES:
-            raise ValidationError({"file": "must be records or dictionary"})
-        records, dictionary = redcap_export(ids)
+            raise ValidationError({"file": [f"must be one of {', '.join(self.FILES)}"]})
+        files = redcap_export(ids)
         patients = Patient.objects.filter(clinic__in=ids, archived_at=None).only("pk", "clinic_id", "code")
         AuditEvent.record_many(request.user, patients, AuditEvent.EXPORT, "REDCap export")
         if wanted is not None:
-            body = records if wanted == "records" else dictionary
-            return attachment(body, f"aclpress_redcap_{wanted}.csv", "text/csv; charset=utf-8")
+            return attachment(files[wanted], f"aclpress_redcap_{wanted}.csv", "text/csv; charset=utf-8")
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-            archive.writestr("aclpress_redcap_records.csv", records)
-            archive.writestr("aclpress_redcap_dictionary.csv", dictionary)
+            for name, body in files.items():
+                archive.writestr(f"aclpress_redcap_{name}.csv", body)
         return attachment(buffer.getvalue(), "aclpress_redcap.zip", ZipRenderer.media_type)
