@@ -225,12 +225,9 @@ def _obeys(rule: dict, value: str) -> None:
         assert value in [c.split(",")[0].strip() for c in choices], value
 
 
-def _consistent_project(files: dict[str, list[dict]]) -> None:
-    """REDCap's import rules for a longitudinal project: dictionary, arms, events, mapping and records agree."""
-    fields = {row["Variable / Field Name"]: row for row in files["dictionary"]}
+def _designated(files: dict[str, list[dict]]) -> dict[str, set[str]]:
+    """Each event's instruments, after checking that the arms, events and mapping agree with the dictionary."""
     forms = list(dict.fromkeys(row["Form Name"] for row in files["dictionary"]))
-    assert files["dictionary"][0]["Variable / Field Name"] == "record_id"  # first field of the first form
-    assert all(name == name.lower() and name.replace("_", "").isalnum() for name in fields)
     arms = {row["arm_num"] for row in files["arms"]}
     events = {row["unique_event_name"]: row for row in files["events"]}
     assert len(events) == len(files["events"]) and all(row["arm_num"] in arms for row in events.values())
@@ -240,12 +237,20 @@ def _consistent_project(files: dict[str, list[dict]]) -> None:
         assert row["unique_event_name"] in events and row["form"] in forms and row["arm_num"] in arms, row
         mapped.setdefault(row["unique_event_name"], set()).add(row["form"])
     assert set(forms) == {form for found in mapped.values() for form in found}  # every instrument is used
+    return mapped
+
+
+def _consistent_project(files: dict[str, list[dict]]) -> None:
+    """REDCap's import rules for a longitudinal project: dictionary, arms, events, mapping and records agree."""
+    fields = {row["Variable / Field Name"]: row for row in files["dictionary"]}
+    assert files["dictionary"][0]["Variable / Field Name"] == "record_id"  # first field of the first form
+    assert all(name == name.lower() and name.replace("_", "").isalnum() for name in fields)
+    mapped = _designated(files)
     for record in files["records"]:
         event = record["redcap_event_name"]
         assert event in mapped, event
-        for name, value in record.items():
-            if name in ("record_id", "redcap_event_name") or value == "":
-                continue
+        filled = {k: v for k, v in record.items() if k not in ("record_id", "redcap_event_name") and v != ""}
+        for name, value in filled.items():
             assert fields[name]["Form Name"] in mapped[event], (name, event)  # filled only where designated
             _obeys(fields[name], value)
 

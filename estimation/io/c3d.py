@@ -192,25 +192,30 @@ def trial_channels(
         for name, series in block.items()
         if name != "time_s"
     }
-    points = {}
     rail = rail_positions(result, times, raw)
-    if rail is not None:
-        points[RAIL_POINT] = rail
-        points |= {name: _plausible(xyz, result, rail) for name, xyz in raw.items()}
+    if rail is None:
+        points = raw
     else:
-        points |= raw
+        points = {RAIL_POINT: rail} | {name: _plausible(xyz, result, rail) for name, xyz in raw.items()}
+    analogs = _camera_channels(result) + _sensor_channels(result, encoder, force_plate)
+    return times, points, analogs, repetition_events(result)
+
+
+def _sensor_channels(
+    result: dict, encoder: tuple[np.ndarray, np.ndarray] | None, force_plate: tuple[np.ndarray, np.ndarray] | None
+) -> list[AnalogChannel]:
+    """The encoder (as sled displacement through the run's machine) and the plate, on the camera clock."""
     offset = float(result.get("clock_offset_s") or 0.0)
-    analogs = _camera_channels(result)
+    channels = []
     if encoder is not None:
         used = {k: v for k, v in (result.get("machine") or {}).items() if k in ("r1_m", "encoder_counts_per_rev")}
-        machine = Machine(**used)
         t, counts = encoder
-        shown = encoder_displacement(counts, machine)
-        analogs.append(AnalogChannel("DISP_ENCODER", "m", t - offset, shown, "sled displacement from the encoder"))
+        shown = encoder_displacement(counts, Machine(**used))
+        channels.append(AnalogChannel("DISP_ENCODER", "m", t - offset, shown, "sled displacement from the encoder"))
     if force_plate is not None:
         t, force = force_plate
-        analogs.append(AnalogChannel("FORCE_PLATE", "N", t - offset, force, "foot-plate normal force"))
-    return times, points, analogs, repetition_events(result)
+        channels.append(AnalogChannel("FORCE_PLATE", "N", t - offset, force, "foot-plate normal force"))
+    return channels
 
 
 def rail_positions(result: dict, times: np.ndarray, raw: dict[str, np.ndarray]) -> np.ndarray | None:
