@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench bench-faults bench-pose compose-test clean models footage mediapipe-venv chromium
+.PHONY: demo test lint bench bench-faults bench-pose compose-test fhir-validator clean models footage mediapipe-venv chromium
 
 # BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
 # Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
@@ -53,6 +53,14 @@ mediapipe-venv: footage models
 bench-pose: $(STAMP) models footage mediapipe-venv
 	$(BIN)/python -m estimation bench-pose --mediapipe-python build/mediapipe-venv/bin/python
 
+# The npm `fhir` package (R4 structure definitions) that validates the FHIR export in the tests; cached.
+FHIR_VALIDATOR := $(CACHE_DIR)/npm/node_modules/fhir/package.json
+
+fhir-validator: $(FHIR_VALIDATOR)
+
+$(FHIR_VALIDATOR):
+	npm install --silent --no-audit --no-fund --prefix $(CACHE_DIR)/npm fhir@4.12.0
+
 # Debian's Chromium for the browser tests (tests/test_browser.py): a registry package, no browser download.
 CHROMIUM := /usr/bin/chromium
 
@@ -67,7 +75,7 @@ lint: $(STAMP)
 TEST_DATABASE_URL ?= postgres://root@127.0.0.1:5432/test
 TEST_BROKER_URL ?= redis://127.0.0.1:6379/15
 
-test: $(STAMP) models footage chromium lint
+test: $(STAMP) models footage chromium fhir-validator lint
 	ACLPRESS_FOOTAGE=$(CACHE_DIR)/wheels $(BIN)/python -m pytest -q -m "not slow and not integration and not compose"
 	scripts/services.sh
 	DATABASE_URL=$(TEST_DATABASE_URL) CELERY_BROKER_URL=$(TEST_BROKER_URL) $(BIN)/python -m pytest -q -m "integration and not slow"

@@ -16,7 +16,9 @@ from rest_framework.test import APIClient
 from estimation.io.calibration import Camera
 from estimation.pose import ModelStore
 from patients.models import Clinic, Machine, Membership, Patient
-from sessions.models import Session
+from sessions.bundles import import_path
+from sessions.models import Session, Trial
+from sessions.tasks import process_trial
 from synth import CohortSpec, generate_cohort
 
 
@@ -117,3 +119,28 @@ def footage(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def models() -> ModelStore:
     return ModelStore()
+
+
+def _process(session: Session, bundle, machine) -> Trial:
+    trial = import_path(session, bundle, machine=machine)
+    trial.queue()
+    process_trial(trial.pk)
+    trial.refresh_from_db()
+    assert trial.status == Trial.DONE, trial.error
+    return trial
+
+
+@pytest.fixture()
+def two_weeks(clinic_world, small_cohort) -> dict[str, Trial]:
+    """P01's first two weeks with both legs at 50 % body weight, processed by the worker's task (left1, right2...)."""
+    weeks = [
+        w for w in sorted((small_cohort / "P01").iterdir()) if (w / "left_50").is_dir() and (w / "right_50").is_dir()
+    ]
+    trials = {}
+    for number, folder in enumerate(weeks[:2], start=1):
+        session = clinic_world["session_a"] if number == 1 else None
+        if session is None:
+            session = Session.objects.create(patient=clinic_world["patient_a"], date=datetime.date(2026, 1, 12), week=2)
+        for leg in ("left", "right"):
+            trials[f"{leg}{number}"] = _process(session, folder / f"{leg}_50", clinic_world["machine_a"])
+    return trials
