@@ -84,3 +84,32 @@ def test_another_clinics_patient_is_unreachable_in_the_browser(browser_page, liv
     assert page.locator("text=P01").count() == 0
     response = page.goto(f"{live_server.url}/patients/{clinic_world['patient_a'].pk}/")
     assert response.status == 404
+
+
+def test_the_api_docs_render_with_the_network_cut(browser_page, live_server, clinic_world) -> None:
+    """Regression: Swagger UI came from a CDN at @latest, a blank page on a hospital's air-gapped network.
+
+    Every request that is not to the live server is aborted, as a network without internet would.
+    """
+    page = browser_page
+    local = live_server.url
+    refused: list[str] = []
+
+    def only_local(route) -> None:
+        if route.request.url.startswith(local):
+            route.continue_()
+        else:
+            refused.append(route.request.url)
+            route.abort()
+
+    page.route("**/*", only_local)
+    _log_in(page, live_server, "owner", "owner-pass-1")
+    page.goto(f"{local}/api/docs/")
+    page.wait_for_selector(".swagger-ui .info .title", timeout=20_000)
+    assert "AclPress API" in page.inner_text(".swagger-ui .info .title")
+    page.screenshot(path=str(ARTIFACTS / "api-docs.png"))
+    page.goto(f"{local}/api/redoc/")
+    page.wait_for_selector("text=AclPress API", timeout=20_000)
+    page.screenshot(path=str(ARTIFACTS / "api-redoc.png"))
+    # ReDoc's own bundle shows Redocly's logo from its CDN, an image: without it the page reads the same.
+    assert [url for url in refused if url != "https://cdn.redoc.ly/redoc/logo-mini.svg"] == [], refused
