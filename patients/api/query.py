@@ -21,6 +21,9 @@ class StrictQueryMixin:
 
     def initial(self, request, *args, **kwargs):
         super().initial(request, *args, **kwargs)  # authentication and permissions answer first
+        method = request.method.lower()
+        if method not in self.http_method_names or getattr(self, method, None) is None:
+            return  # DRF answers 405 for a method the view does not take, whatever the query
         unknown = sorted(set(request.query_params) - self.allowed_query_parameters())
         if unknown:
             raise ValidationError({name: ["is not a query parameter of this operation"] for name in unknown})
