@@ -144,36 +144,44 @@ def code_system() -> dict:
     return _entry("codesystem", METRIC_SYSTEM, resource, f"url={METRIC_SYSTEM}")
 
 
-def _device_entries(trials: list[Trial]) -> tuple[list[dict], dict[tuple[str, str], str]]:
-    """A Device per pipeline version (the camera estimate) and per machine (the instrumented measure).
+def _device_key(trial: Trial, side: str) -> str:
+    """The Device that made a trial's ``estimated`` or ``measured`` values: the pipeline version or the machine."""
+    if side == "estimated":
+        return f"camera-estimate-{trial.current_run.pipeline_version}"
+    return f"machine-{trial.machine_id or 'unknown'}"
 
-    Returns the entries and each (source, key) device's full URL.
-    """
-    entries, urls = [], {}
+
+def _device(trial: Trial, side: str) -> Device:
+    identifier = [{"system": DEVICE_SYSTEM, "value": _device_key(trial, side)}]
+    if side == "estimated":
+        return Device(
+            identifier=identifier,
+            deviceName=[{"name": "AclPress camera estimate", "type": "manufacturer-name"}],
+            version=[{"value": trial.current_run.pipeline_version}],
+            type={"text": "stereo camera beside a leg press, with AclPress's estimation pipeline"},
+        )
+    name = trial.machine.name if trial.machine is not None else "instrumented leg press"
+    return Device(
+        identifier=identifier,
+        deviceName=[{"name": name, "type": "user-friendly-name"}],
+        type={"text": "leg press with a sled encoder and a foot-plate force sensor"},
+    )
+
+
+def _device_entries(trials: list[Trial]) -> list[dict]:
+    """A Device per pipeline version (the camera estimate) and per machine (the instrumented measure)."""
+    found: dict[str, dict] = {}
     for trial in trials:
-        version = trial.current_run.pipeline_version
-        if ("estimated", version) not in urls:
-            key = f"camera-estimate-{version}"
-            device = Device(
-                identifier=[{"system": DEVICE_SYSTEM, "value": key}],
-                deviceName=[{"name": "AclPress camera estimate", "type": "manufacturer-name"}],
-                version=[{"value": version}],
-                type={"text": "stereo camera beside a leg press, with AclPress's estimation pipeline"},
-            )
-            entries.append(_entry("device", key, device, f"identifier={DEVICE_SYSTEM}|{key}"))
-            urls[("estimated", version)] = entries[-1]["fullUrl"]
-        machine = str(trial.machine_id or "unknown")
-        if ("measured", machine) not in urls:
-            key = f"machine-{machine}"
-            name = trial.machine.name if trial.machine is not None else "instrumented leg press"
-            device = Device(
-                identifier=[{"system": DEVICE_SYSTEM, "value": key}],
-                deviceName=[{"name": name, "type": "user-friendly-name"}],
-                type={"text": "leg press with a sled encoder and a foot-plate force sensor"},
-            )
-            entries.append(_entry("device", key, device, f"identifier={DEVICE_SYSTEM}|{key}"))
-            urls[("measured", machine)] = entries[-1]["fullUrl"]
-    return entries, urls
+        for side in SOURCES:
+            key = _device_key(trial, side)
+            if key not in found:
+                found[key] = _entry("device", key, _device(trial, side), f"identifier={DEVICE_SYSTEM}|{key}")
+    return list(found.values())
+
+
+def _devices_of(trial: Trial) -> dict[str, str]:
+    """The full URL of the Device behind each source of a trial (the same URL its entry carries)."""
+    return {side: _uuid_url("device", _device_key(trial, side)) for side in SOURCES}
 
 
 def _observation(
@@ -197,13 +205,6 @@ def _observation(
     return _entry("observation", key, resource, f"identifier={OBSERVATION_SYSTEM}|{key}")
 
 
-def _devices_of(trial: Trial, devices: dict) -> dict[str, str]:
-    return {
-        "estimated": devices[("estimated", trial.current_run.pipeline_version)],
-        "measured": devices[("measured", str(trial.machine_id or "unknown"))],
-    }
-
-
 def _method(run, side: str) -> str:
     return SOURCES[side].format(version=run.pipeline_version, method=run.method)
 
@@ -217,7 +218,7 @@ def _interval(run) -> list[dict]:
     ]
 
 
-def _trial_entries(patient_url: str, trial: Trial, devices: dict) -> list[dict]:
+def _trial_entries(patient_url: str, trial: Trial) -> list[dict]:
     """Repetitions, peak force and displacement range of one trial, estimated and measured."""
     run, date = trial.current_run, trial.session.date.isoformat()
     document = run.document()
@@ -228,6 +229,7 @@ def _trial_entries(patient_url: str, trial: Trial, devices: dict) -> list[dict]:
         "peak-force": (run.peak_force_estimated_n, run.peak_force_measured_n),
         "displacement-range": (_range(document, "estimated_m"), _range(document, "measured_m")),
     }
+    made_by = _devices_of(trial)
     entries = []
     for metric, pair in values.items():
         for side, value in zip(("estimated", "measured"), pair, strict=True):
@@ -237,13 +239,14 @@ def _trial_entries(patient_url: str, trial: Trial, devices: dict) -> list[dict]:
             if metric == "peak-force" and side == "estimated":
                 components += _interval(run)
             key = f"trial-{trial.pk}-{metric}-{side}"
-            device = _devices_of(trial, devices)[side]
             more = {"bodySite": site, "component": components or None}
-            entries.append(_observation(patient_url, key, metric, value, device, _method(run, side), date, **more))
+            entries.append(
+                _observation(patient_url, key, metric, value, made_by[side], _method(run, side), date, **more)
+            )
     return entries
 
 
-def _symmetry_entries(patient_url: str, key: str, load: float | None, left: Trial, right: Trial, devices) -> list:
+def _symmetry_entries(patient_url: str, key: str, load: float | None, left: Trial, right: Trial) -> list:
     """Eq. 4's repetition symmetry of one session at one load, estimated and measured."""
     entries = []
     for side, column in (("estimated", "reps_estimated"), ("measured", "reps_measured")):
@@ -251,7 +254,7 @@ def _symmetry_entries(patient_url: str, key: str, load: float | None, left: Tria
         if value is None:
             continue
         name, date = f"{key}-repetition-symmetry-{side}", left.session.date.isoformat()
-        device = _devices_of(left, devices)[side]
+        device = _devices_of(left)[side]
         method = _method(left.current_run, side)
         more = {"component": _load_component(load) or None}
         entries.append(_observation(patient_url, name, "repetition-symmetry", value, device, method, date, **more))
@@ -268,14 +271,13 @@ def patient_bundle(patient: Patient) -> dict:
         .select_related("session", "current_run", "machine")
         .order_by("session__week", "processed_at")
     )
-    device_entries, devices = _device_entries(trials)
-    entries = [code_system(), *device_entries, patient_entry]
+    entries = [code_system(), *_device_entries(trials), patient_entry]
     pairs: dict[tuple[int, float | None], dict[str, Trial]] = {}
     for trial in trials:
-        entries += _trial_entries(patient_entry["fullUrl"], trial, devices)
+        entries += _trial_entries(patient_entry["fullUrl"], trial)
         pairs.setdefault((trial.session_id, trial.load_fraction_bw), {})[trial.leg] = trial  # the last processed
     for (session_id, load), legs in pairs.items():
         if len(legs) == 2:
             key = f"session-{session_id}-load-{load}"
-            entries += _symmetry_entries(patient_entry["fullUrl"], key, load, legs["left"], legs["right"], devices)
+            entries += _symmetry_entries(patient_entry["fullUrl"], key, load, legs["left"], legs["right"])
     return Bundle(type="transaction", entry=entries).model_dump(mode="json", exclude_none=True)

@@ -192,11 +192,12 @@ def trial_channels(
         for name, series in block.items()
         if name != "time_s"
     }
-    rail = rail_positions(result, times, raw)
+    line = _rail_line(result)
+    rail = rail_positions(result, times, raw) if line is not None else None
     if rail is None:
         points = raw
     else:
-        points = {RAIL_POINT: rail} | {name: _plausible(xyz, result, rail) for name, xyz in raw.items()}
+        points = {RAIL_POINT: rail} | {name: _plausible(xyz, line, rail) for name, xyz in raw.items()}
     analogs = _camera_channels(result) + _sensor_channels(result, encoder, force_plate)
     return times, points, analogs, repetition_events(result)
 
@@ -218,6 +219,14 @@ def _sensor_channels(
     return channels
 
 
+def _rail_line(result: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """The fitted rail's ``(origin, unit direction)`` (m), or ``None`` where the result has no line."""
+    line = (result.get("geometry") or {}).get("line")
+    if not line:
+        return None
+    return np.asarray(line["origin_m"], dtype=float), np.asarray(line["direction"], dtype=float)
+
+
 def rail_positions(result: dict, times: np.ndarray, raw: dict[str, np.ndarray]) -> np.ndarray | None:
     """The hips' midpoint on the fitted rail at ``times`` (m, the calibration's world frame), or ``None``.
 
@@ -226,11 +235,11 @@ def rail_positions(result: dict, times: np.ndarray, raw: dict[str, np.ndarray]) 
     of the raw hips' midpoint projected on the line. ``None`` where the result has no line (the
     paper's method fits a plane) or no frame has both hips.
     """
-    line = (result.get("geometry") or {}).get("line")
+    line = _rail_line(result)
     hips = [raw[name] for name in ("hip_left", "hip_right") if name in raw]
-    if not line or len(hips) != 2:
+    if line is None or len(hips) != 2:
         return None
-    origin, direction = np.asarray(line["origin_m"], dtype=float), np.asarray(line["direction"], dtype=float)
+    origin, direction = line
     along = (0.5 * (hips[0] + hips[1]) - origin) @ direction
     shown = np.array([np.nan if v is None else v for v in result["displacement"]["estimated_m"]], dtype=float)
     known = np.isfinite(shown)
@@ -245,10 +254,9 @@ def rail_positions(result: dict, times: np.ndarray, raw: dict[str, np.ndarray]) 
     return origin + s[:, None] * direction
 
 
-def _plausible(xyz: np.ndarray, result: dict, rail: np.ndarray) -> np.ndarray:
-    """``xyz`` where it lies near the rail and its travelled range; missing (nan) elsewhere."""
-    line = result["geometry"]["line"]
-    origin, direction = np.asarray(line["origin_m"], dtype=float), np.asarray(line["direction"], dtype=float)
+def _plausible(xyz: np.ndarray, line: tuple[np.ndarray, np.ndarray], rail: np.ndarray) -> np.ndarray:
+    """``xyz`` where it lies near the rail line and its travelled range; missing (nan) elsewhere."""
+    origin, direction = line
     along = (xyz - origin) @ direction
     off = np.linalg.norm((xyz - origin) - along[:, None] * direction, axis=1)
     travelled = (rail - origin) @ direction
