@@ -33,7 +33,15 @@ __version__ = "0.1.0"
 
 from .change import ChangeAgreement, change_agreement
 from .cohort import run_cohort
-from .criteria import DetectableChange, limb_symmetry_index, minimal_detectable_change
+from .criteria import (
+    DetectableChange,
+    ThresholdStatus,
+    limb_symmetry_index,
+    lsi_interval,
+    lsi_mdc95,
+    minimal_detectable_change,
+    threshold_status,
+)
 from .errors import InputError
 from .io import (
     TrialData,
@@ -74,6 +82,7 @@ __all__ = [
     "InputError",
     "Machine",
     "MachineFit",
+    "ThresholdStatus",
     "TrialData",
     "TrialSpec",
     "TrialSummary",
@@ -89,6 +98,8 @@ __all__ = [
     "limb_symmetry_index",
     "load_bundle",
     "load_json",
+    "lsi_interval",
+    "lsi_mdc95",
     "measure",
     "member_kind",
     "minimal_detectable_change",
@@ -103,6 +114,7 @@ __all__ = [
     "run_trial",
     "same_load",
     "table_one",
+    "threshold_status",
     "trend_text",
     "trial_channels",
     "validate_bundle",

@@ -81,3 +81,72 @@ def minimal_detectable_change(series: Iterable[Sequence[float]]) -> DetectableCh
     return DetectableChange(
         sem=sem, mdc95=Z95 * math.sqrt(2.0) * sem, subjects=subjects, differences=count, mean=total / tests
     )
+
+
+@dataclass(frozen=True)
+class ThresholdStatus:
+    """Where a series of weekly LSI values stands against a threshold, and since when."""
+
+    latest_pct: float | None
+    latest_week: int | None
+    first_met_week: int | None
+    #: The first week of the latest run of weeks on the same side of the threshold as the latest.
+    since_week: int | None
+    met: bool
+
+    @property
+    def text(self) -> str:
+        """A sentence that cannot be read as met today when it is not: "first met in week 3, not met since week 7"."""
+        if self.latest_week is None:
+            return "no week with both legs tested yet"
+        if self.first_met_week is None:
+            return "not yet met"
+        if self.met:
+            first = f", first in week {self.first_met_week}" if self.first_met_week != self.since_week else ""
+            return f"met since week {self.since_week}{first}"
+        return f"first met in week {self.first_met_week}, not met since week {self.since_week}"
+
+
+def threshold_status(lsi_by_week: dict[int, float], threshold: float) -> ThresholdStatus:
+    """The latest LSI of ``lsi_by_week`` (week: LSI %) against ``threshold`` %, with the weeks it was met.
+
+    A week meets the threshold when its LSI is at least ``threshold``; ``since_week`` is the first
+    of the unbroken run of weeks, ending with the latest, that are on the latest week's side.
+    """
+    weeks = sorted(lsi_by_week)
+    if not weeks:
+        return ThresholdStatus(None, None, None, None, False)
+    meets = [lsi_by_week[w] >= threshold for w in weeks]
+    since = len(weeks) - 1
+    while since > 0 and meets[since - 1] == meets[-1]:
+        since -= 1
+    first = next((w for w, ok in zip(weeks, meets, strict=True) if ok), None)
+    return ThresholdStatus(lsi_by_week[weeks[-1]], weeks[-1], first, weeks[since], meets[-1])
+
+
+def lsi_interval(
+    involved: float, involved_interval: Sequence[float], uninvolved: float, uninvolved_interval: Sequence[float]
+) -> tuple[float, float] | None:
+    """The 95 % interval of ``100 x involved / uninvolved`` from each leg's 95 % interval.
+
+    The two legs' estimates are taken as independent with log-normal errors: the log half-widths
+    add in quadrature (the delta method for a ratio). ``None`` where a value or bound is not positive.
+    """
+    values = (involved, *involved_interval, uninvolved, *uninvolved_interval)
+    if any(v is None or not v > 0 for v in values):
+        return None
+    half_involved = 0.5 * math.log(involved_interval[1] / involved_interval[0])
+    half_uninvolved = 0.5 * math.log(uninvolved_interval[1] / uninvolved_interval[0])
+    lsi = 100.0 * involved / uninvolved
+    half = math.hypot(half_involved, half_uninvolved)
+    return lsi * math.exp(-half), lsi * math.exp(half)
+
+
+def lsi_mdc95(lsi_pct: float, relative_mdc95: float) -> float:
+    """The MDC95 of an LSI near ``lsi_pct``, in LSI points, from the metric's MDC95 as a share of its value.
+
+    ``log LSI = log involved - log uninvolved``, each leg with the same independent week-to-week
+    noise: the log LSI's week-to-week difference has twice one leg's variance, so its MDC95 is
+    ``sqrt(2)`` times the metric's relative MDC95 (first order in the relative SEM).
+    """
+    return math.sqrt(2.0) * relative_mdc95 * lsi_pct

@@ -8,7 +8,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.utils import PlotlyJSONEncoder
 
-from estimation import trend_text
+from estimation import lsi_mdc95, trend_text
 
 COLOURS = {"estimated": "#c0392b", "measured": "#7f8c8d"}
 
@@ -16,6 +16,11 @@ COLOURS = {"estimated": "#c0392b", "measured": "#7f8c8d"}
 def to_json(figure: go.Figure) -> str:
     """The figure as JSON safe to embed in a ``<script type="application/json">`` element."""
     return json.dumps(figure.to_plotly_json(), cls=PlotlyJSONEncoder).replace("</", "<\\/")
+
+
+def newtons(value: float | None) -> str:
+    """A force in plain units for pages and the report: ``1,073 N``."""
+    return "-" if value is None else f"{value:,.0f} N"
 
 
 def _layout(figure: go.Figure, title: str, y_title: str, x_title: str = "programme week") -> go.Figure:
@@ -48,7 +53,7 @@ def _interval_bars(marker: go.Scatter, intervals: list, values: list) -> None:
 RAW_BLOCKS = {"reps_normalized": "reps", "peak_force_normalized": "peak_force_n"}
 
 
-def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc95: float) -> None:
+def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc95: float, x_of: dict) -> None:
     """Shade first week's estimate +- MDC95 (a change inside is noise) and ring the weeks beyond it.
 
     The MDC95 is in the metric's own unit; the chart's scale is the patient's best week, so the
@@ -61,19 +66,20 @@ def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc9
     best = known[0][raw_key]["estimated"] / known[0][key]["estimated"]
     first = known[0]
     centre, half = first[key]["estimated"], mdc95 / best
+    size = newtons(mdc95) if raw_key == "peak_force_n" else f"{mdc95:.1f} repetitions"
     figure.add_hrect(
         y0=centre - half,
         y1=centre + half,
         fillcolor=COLOURS["estimated"],
         opacity=0.1,
         line_width=0,
-        annotation_text=f"week {first['week']} +- MDC95 ({mdc95:.3g}): noise",
+        annotation_text=f"first week +- MDC95 ({size}): noise",
         annotation_position="top left",
     )
     beyond = [w for w in known[1:] if abs(w[raw_key]["estimated"] - first[raw_key]["estimated"]) > mdc95]
     figure.add_trace(
         go.Scatter(
-            x=[w["week"] for w in beyond],
+            x=[x_of[w["week"]] for w in beyond],
             y=[w[key]["estimated"] for w in beyond],
             mode="markers",
             name="change beyond the MDC95",
@@ -82,14 +88,24 @@ def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc9
     )
 
 
-def progress_figure(weeks: list[dict], trend: dict, key: str, title: str, *, mdc95: float | None = None) -> go.Figure:
+def progress_figure(
+    weeks: list[dict],
+    trend: dict,
+    key: str,
+    title: str,
+    *,
+    mdc95: float | None = None,
+    since_surgery: dict[int, int] | None = None,
+) -> go.Figure:
     """Normalised weekly values, estimated and measured, with their least-squares lines and r^2 in the legend.
 
     With the clinic's ``mdc95`` for the metric (its own unit), the estimate's changes from the first
-    week that stay within it are drawn as a band of noise and larger ones are ringed.
+    week that stay within it are drawn as a band of noise and larger ones are ringed. With
+    ``since_surgery`` (programme week: weeks since surgery) the x axis is in weeks since surgery.
     """
     figure = go.Figure()
-    x = [w["week"] for w in weeks]
+    x, x_title = _weeks_axis([w["week"] for w in weeks], since_surgery)
+    x_of = dict(zip((w["week"] for w in weeks), x, strict=True))
     for side in ("estimated", "measured"):
         y = [w[key][side] for w in weeks]
         marker = go.Scatter(x=x, y=y, mode="markers", name=side, marker={"color": COLOURS[side], "size": 9})
@@ -97,24 +113,46 @@ def progress_figure(weeks: list[dict], trend: dict, key: str, title: str, *, mdc
             _interval_bars(marker, [w[key].get("interval") for w in weeks], y)
         figure.add_trace(marker)
         line = trend.get(key, {}).get(side)
-        if line and x and line["slope_per_week"] is not None:  # one week has no trend
+        if line and weeks and line["slope_per_week"] is not None:  # one week has no trend
+            ends = (weeks[0]["week"], weeks[-1]["week"])
             figure.add_trace(
                 go.Scatter(
-                    x=[min(x), max(x)],
-                    y=[line["intercept"] + line["slope_per_week"] * w for w in (min(x), max(x))],
+                    x=[x_of[w] for w in ends],
+                    y=[line["intercept"] + line["slope_per_week"] * w for w in ends],
                     mode="lines",
                     line={"dash": "dot", "color": COLOURS[side]},
                     name=f"{side} trend: {trend_text(line)}",
                 )
             )
     if mdc95 is not None:
-        _detectable_change_band(figure, weeks, key, mdc95)
-    return _layout(figure, title, "fraction of the patient's best")
+        _detectable_change_band(figure, weeks, key, mdc95, x_of)
+    return _layout(figure, title, "fraction of the patient's best", x_title)
 
 
-def symmetry_figure(weeks: list[dict], threshold: float) -> go.Figure:
+def _weeks_axis(weeks: list[int], since_surgery: dict[int, int] | None) -> tuple[list[int], str]:
+    """The x values and axis title: weeks since surgery where every charted week's session knows it."""
+    if since_surgery and weeks and all(w in since_surgery for w in weeks):
+        return [since_surgery[w] for w in weeks], "weeks since surgery"
+    return list(weeks), "programme week"
+
+
+def _threshold_line(figure: go.Figure, x: list[int], threshold: float) -> None:
+    if x:
+        figure.add_trace(
+            go.Scatter(
+                x=[min(x), max(x)],
+                y=[threshold, threshold],
+                mode="lines",
+                line={"color": "#0b6e99", "dash": "dash"},
+                name=f"clinic's threshold {threshold:.0f} %",
+            )
+        )
+
+
+def symmetry_figure(weeks: list[dict], threshold: float, *, since_surgery: dict[int, int] | None = None) -> go.Figure:
+    """The paper's percent symmetry of repetitions (eq. 4, min / max of the legs), estimated and measured."""
     figure = go.Figure()
-    x = [w["week"] for w in weeks]
+    x, x_title = _weeks_axis([w["week"] for w in weeks], since_surgery)
     for side in ("estimated", "measured"):
         figure.add_trace(
             go.Scatter(
@@ -125,17 +163,56 @@ def symmetry_figure(weeks: list[dict], threshold: float) -> go.Figure:
                 line={"color": COLOURS[side]},
             )
         )
-    if x:
+    _threshold_line(figure, x, threshold)
+    return _layout(figure, "The paper's percent symmetry (repetitions, min / max)", "%", x_title)
+
+
+def lsi_figure(
+    rows: list[dict],
+    threshold: float,
+    title: str,
+    *,
+    mdc95_share: float | None = None,
+    since_surgery: dict[int, int] | None = None,
+) -> go.Figure:
+    """A metric's limb symmetry index per week, estimated, against the clinic's threshold.
+
+    ``rows`` are :func:`sessions.criteria.patient_lsi` entries (each week's LSI and, where both
+    legs' peaks carry one, its 95 % interval as error bars). With ``mdc95_share``, the metric's
+    MDC95 as a share of its value, the first week's LSI +- its MDC95
+    (:func:`estimation.lsi_mdc95`) is shaded as noise and the weeks beyond it are ringed.
+    """
+    figure = go.Figure()
+    x, x_title = _weeks_axis([r["week"] for r in rows], since_surgery)
+    y = [r["lsi_pct"] for r in rows]
+    marker = go.Scatter(
+        x=x, y=y, mode="lines+markers", name="LSI, estimated", marker={"color": COLOURS["estimated"], "size": 9}
+    )
+    _interval_bars(marker, [r["interval"] for r in rows], y)
+    figure.add_trace(marker)
+    _threshold_line(figure, x, threshold)
+    if mdc95_share is not None and rows:
+        half = lsi_mdc95(y[0], mdc95_share)
+        figure.add_hrect(
+            y0=y[0] - half,
+            y1=y[0] + half,
+            fillcolor=COLOURS["estimated"],
+            opacity=0.1,
+            line_width=0,
+            annotation_text=f"first week +- MDC95 ({half:.0f} points): noise",
+            annotation_position="top left",
+        )
+        beyond = [(xv, yv) for xv, yv in zip(x[1:], y[1:], strict=True) if abs(yv - y[0]) > half]
         figure.add_trace(
             go.Scatter(
-                x=[min(x), max(x)],
-                y=[threshold, threshold],
-                mode="lines",
-                line={"color": "#0b6e99", "dash": "dash"},
-                name=f"{threshold:.0f} % threshold",
+                x=[b[0] for b in beyond],
+                y=[b[1] for b in beyond],
+                mode="markers",
+                name="change beyond the MDC95",
+                marker={"symbol": "circle-open", "size": 17, "color": "#0b6e99", "line": {"width": 2}},
             )
         )
-    return _layout(figure, "Percent symmetry (repetitions)", "%")
+    return _layout(figure, title, "involved / uninvolved x 100 (%)", x_title)
 
 
 def series_figure(block: dict, estimated: str, measured: str, title: str, unit: str) -> go.Figure:

@@ -16,13 +16,16 @@ from django.core.cache import cache
 from estimation import (
     TREND_LOAD_BW,
     DetectableChange,
+    ThresholdStatus,
     change_agreement,
     limb_symmetry_index,
+    lsi_interval,
     minimal_detectable_change,
+    threshold_status,
 )
 from patients.models import Patient
 
-from .progress import done_at_load, done_at_reference_load, inputs_key
+from .progress import done_at_load, inputs_key
 
 METRICS = {"reps": "current_run__reps_estimated", "peak_force_n": "current_run__peak_force_estimated_n"}
 #: Each metric's estimate and plate columns, for the MDC95 of both (``<metric>_plate``).
@@ -135,38 +138,66 @@ def clinic_default_peak(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -
     return default_peak(*change_figures(clinic_ids, load=load))
 
 
-def patient_criteria(patient: Patient, threshold: float, *, peak: str = "window") -> dict[str, dict] | None:
-    """Per metric: the latest LSI and its week, and the first week it met ``threshold`` (ACLR patients only).
+#: Each peak's interval columns (low, high), beside :data:`MDC_COLUMNS`' estimate column.
+INTERVAL_COLUMNS = {
+    "peak_force_n": ("current_run__peak_force_low_n", "current_run__peak_force_high_n"),
+    "repeatable_peak_n": ("current_run__repeatable_peak_low_n", "current_run__repeatable_peak_high_n"),
+}
 
-    ``peak_force_n`` is the peak ``peak`` names (:data:`PEAK_METRICS`).
+
+def patient_lsi(patient: Patient, *, load: float = TREND_LOAD_BW, peak: str = "window") -> dict[str, list[dict]] | None:
+    """Per metric (``reps``, ``peak_force_n``: the peak ``peak`` names), the LSI of each week that tested both legs.
+
+    Each entry: ``week``, ``lsi_pct`` and ``interval`` (the LSI's 95 % interval where both legs'
+    peaks carry one, :func:`estimation.lsi_interval`; else ``None``). ``None`` for a patient who is
+    not an ACLR patient with an involved leg. One query.
     """
     if patient.group != "aclr" or not patient.involved_leg:
         return None
-    columns = {**METRICS, "peak_force_n": MDC_COLUMNS[PEAK_METRICS[peak]][0]}
+    metric = PEAK_METRICS[peak]
+    columns = (METRICS["reps"], MDC_COLUMNS[metric][0], *INTERVAL_COLUMNS[metric])
     weekly: dict[int, dict[str, tuple]] = defaultdict(dict)
-    for week, leg, *values in done_at_reference_load(session__patient=patient).values_list(
-        "session__week", "leg", *columns.values()
+    for week, leg, *values in done_at_load(load, session__patient=patient).values_list(
+        "session__week", "leg", *columns
     ):
-        weekly[week][leg] = values
-    uninvolved = "right" if patient.involved_leg == "left" else "left"
-    return {
-        metric: _criterion(_lsi_by_week(weekly, patient.involved_leg, uninvolved, k), threshold)
-        for k, metric in enumerate(METRICS)
-    }
-
-
-def _lsi_by_week(weekly: dict[int, dict[str, tuple]], involved: str, uninvolved: str, k: int) -> dict[int, float]:
-    """Metric ``k``'s LSI in each week that tested both legs, in week order."""
-    lsi = {}
+        weekly[week][leg] = values  # processing order: the last trial of a week counts
+    involved = patient.involved_leg
+    uninvolved = "right" if involved == "left" else "left"
+    series: dict[str, list[dict]] = {"reps": [], "peak_force_n": []}
     for week, legs in sorted(weekly.items()):
-        if involved in legs and uninvolved in legs:
-            value = limb_symmetry_index(legs[involved][k], legs[uninvolved][k])
+        if involved not in legs or uninvolved not in legs:
+            continue
+        (reps, force, low, high), (other_reps, other_force, other_low, other_high) = legs[involved], legs[uninvolved]
+        for key, value, interval in (
+            ("reps", limb_symmetry_index(reps, other_reps), None),
+            (
+                "peak_force_n",
+                limb_symmetry_index(force, other_force),
+                _lsi_interval(force, low, high, other_force, other_low, other_high),
+            ),
+        ):
             if value is not None:
-                lsi[week] = value
-    return lsi
+                series[key].append({"week": week, "lsi_pct": value, "interval": interval})
+    return series
 
 
-def _criterion(lsi: dict[int, float], threshold: float) -> dict:
-    met = [week for week, value in lsi.items() if value >= threshold]
-    latest = max(lsi) if lsi else None
-    return {"lsi_pct": lsi[latest] if latest else None, "week": latest, "first_met_week": met[0] if met else None}
+def _lsi_interval(force, low, high, other_force, other_low, other_high) -> list[float] | None:
+    if None in (force, low, high, other_force, other_low, other_high):
+        return None
+    interval = lsi_interval(force, (low, high), other_force, (other_low, other_high))
+    return list(interval) if interval else None
+
+
+def patient_criteria(patient: Patient, threshold: float, *, peak: str = "window") -> dict[str, ThresholdStatus] | None:
+    """Per metric, at the reference load: where the latest LSI stands against ``threshold``, and since when.
+
+    ``peak_force_n`` is the peak ``peak`` names (:data:`PEAK_METRICS`); ``None`` for a patient who
+    is not an ACLR patient with an involved leg.
+    """
+    series = patient_lsi(patient, peak=peak)
+    if series is None:
+        return None
+    return {
+        metric: threshold_status({row["week"]: row["lsi_pct"] for row in rows}, threshold)
+        for metric, rows in series.items()
+    }

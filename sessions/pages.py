@@ -10,15 +10,24 @@ from django.core.paginator import Paginator
 from django.db.models import Count, Max, Q
 from django.shortcuts import get_object_or_404, render
 
-from estimation import DetectableChange, trend_text
+from estimation import TREND_LOAD_BW, DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
-from .charts import cohort_figure, progress_figure, symmetry_figure, to_json
-from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria
+from .charts import cohort_figure, lsi_figure, newtons, progress_figure, symmetry_figure, to_json
+from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria, patient_lsi
 from .exports import csv_response
 from .glance import Glance, glance_cells, patient_glances, weeks_since
 from .models import Trial
-from .progress import DEFAULT_LOAD, PEAK_LABELS, PEAKS, cached_cohort_summary, inputs_key, parse_load, patient_progress
+from .progress import (
+    DEFAULT_LOAD,
+    PEAK_LABELS,
+    PEAKS,
+    cached_cohort_summary,
+    inputs_key,
+    parse_load,
+    patient_progress,
+    weeks_since_surgery,
+)
 
 
 @login_required
@@ -102,7 +111,7 @@ def _threshold(user) -> float:
     return Clinic.objects.filter(pk__in=ids).values_list("symmetry_threshold_pct", flat=True).first() or 90.0
 
 
-def _weekly_rows(patient: Patient, progress: dict, sessions, peak_change: DetectableChange | None) -> list[dict]:
+def _weekly_rows(progress: dict, since_surgery: dict[int, int], peak_change: DetectableChange | None) -> list[dict]:
     """The progress weeks with weeks since surgery and the estimated peak force's change from the first week.
 
     ``beyond_mdc`` says whether that change is larger than the clinic's MDC95 (``None``: no MDC yet).
@@ -110,23 +119,40 @@ def _weekly_rows(patient: Patient, progress: dict, sessions, peak_change: Detect
     first = progress["weeks"][0] if progress["weeks"] else None
     rows = []
     for week in progress["weeks"]:
-        session = next((s for s in sessions if s.week == week["week"]), None)
-        since = (session.date - patient.surgery_date).days // 7 if session and patient.surgery_date else None
         change = beyond = None
         if first and week["peak_force_n"]["estimated"] is not None and first["peak_force_n"]["estimated"]:
             change = 100.0 * (week["peak_force_n"]["estimated"] / first["peak_force_n"]["estimated"] - 1.0)
             difference = week["peak_force_n"]["estimated"] - first["peak_force_n"]["estimated"]
             beyond = abs(difference) > peak_change.mdc95 if peak_change and week is not first else None
+        since = since_surgery.get(week["week"])
         rows.append({**week, "weeks_since_surgery": since, "peak_change_pct": change, "beyond_mdc": beyond})
     return rows
 
 
-def _dated(criteria: dict | None, sessions) -> dict | None:
-    """Each criterion's first week met, with its session's date."""
-    dates = {s.week: s.date for s in sessions}
-    for criterion in (criteria or {}).values():
-        criterion["first_met_date"] = dates.get(criterion["first_met_week"])
-    return criteria
+def _criteria_rows(criteria: dict | None, changes: dict, peak: str, dates: dict) -> list[dict]:
+    """The criteria table's rows: each metric's status against the threshold, with the dates of its weeks."""
+    if not criteria:
+        return []
+    rows = []
+    for metric, label, unit, change in (
+        ("reps", "Repetitions", "repetitions", changes["reps"]),
+        ("peak_force_n", PEAK_LABELS[peak], "N", changes[PEAK_METRICS[peak]]),
+    ):
+        status = criteria[metric]
+        rows.append(
+            {
+                "label": label,
+                "status": status,
+                "latest_date": dates.get(status.latest_week),
+                "mdc": newtons(change.mdc95)
+                if change and unit == "N"
+                else f"{change.mdc95:.1f} {unit}"
+                if change
+                else None,
+                "legs": change.subjects if change else None,
+            }
+        )
+    return rows
 
 
 #: The charted trends a page reads out where they cannot be told from no change.
@@ -148,54 +174,89 @@ def _mdc(change: DetectableChange | None) -> float | None:
     return change.mdc95 if change else None
 
 
-@login_required
-def patient_detail(request, pk: int):
-    patient = get_object_or_404(Patient.objects.for_user(request.user).select_related("clinic"), pk=pk)
+def _share(change: DetectableChange | None) -> float | None:
+    return change.relative_mdc95 if change else None
+
+
+def _charts(progress: dict, lsi: dict | None, changes: dict, peak: str, threshold: float, since: dict) -> dict:
+    weeks, trend, peak_change = progress["weeks"], progress["trend"], changes[PEAK_METRICS[peak]]
+    charts = {
+        "chart-reps": progress_figure(
+            weeks, trend, "reps_normalized", "Repetitions, normalised", mdc95=_mdc(changes["reps"]), since_surgery=since
+        ),
+        "chart-force": progress_figure(
+            weeks,
+            trend,
+            "peak_force_normalized",
+            f"{PEAK_LABELS[peak]}, normalised",
+            mdc95=_mdc(peak_change),
+            since_surgery=since,
+        ),
+    }
+    if lsi is not None:
+        charts["chart-lsi-reps"] = lsi_figure(
+            lsi["reps"], threshold, "LSI, repetitions", mdc95_share=_share(changes["reps"]), since_surgery=since
+        )
+        charts["chart-lsi-force"] = lsi_figure(
+            lsi["peak_force_n"],
+            threshold,
+            f"LSI, {PEAK_LABELS[peak].lower()}",
+            mdc95_share=_share(peak_change),
+            since_surgery=since,
+        )
+    charts["chart-symmetry"] = symmetry_figure(weeks, threshold, since_surgery=since)
+    return {key: to_json(figure) for key, figure in charts.items()}
+
+
+def _selection(request, patient: Patient) -> tuple[float, str | None, str | None]:
+    """The page's ``?load=``, ``?leg=`` and ``?peak=`` (an unknown value falls back to the default)."""
     try:
         load = parse_load(request.GET.get("load"))
     except ValueError:
         load = DEFAULT_LOAD
     leg = request.GET.get("leg") if request.GET.get("leg") in ("left", "right") else None
+    peak = request.GET.get("peak") if request.GET.get("peak") in PEAKS else None
+    return load, leg, peak
+
+
+def patient_page(patient: Patient, *, load: float, leg: str | None, peak: str | None) -> dict:
+    """What the patient page shows: progress, criteria, MDC95 and the charts' JSON, from the patient's rows."""
     changes, slopes = change_figures([patient.clinic_id], load=load)
-    peak = request.GET.get("peak")
-    if peak not in PEAKS:
-        peak = default_peak(changes, slopes)
+    peak = peak or default_peak(changes, slopes)
     progress = patient_progress(patient, load=load, leg=leg, peak=peak)
-    AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
-    sessions = patient.sessions.prefetch_related("trials").order_by("week", "date")
+    sessions = list(patient.sessions.prefetch_related("trials").order_by("week", "date"))
+    since = weeks_since_surgery(patient, sessions)
     threshold = patient.clinic.symmetry_threshold_pct
-    weeks, trend = progress["weeks"], progress["trend"]
+    lsi = patient_lsi(patient, load=load, peak=peak)
+    criteria = patient_criteria(patient, threshold, peak=peak)
+    reference_changes = changes if load == TREND_LOAD_BW else change_figures([patient.clinic_id])[0]
     peak_change = changes[PEAK_METRICS[peak]]
-    context = {
-        "patient": patient,
+    return {
         "progress": progress,
-        "rows": _weekly_rows(patient, progress, sessions, peak_change),
-        "criteria": _dated(patient_criteria(patient, threshold, peak=peak), sessions),
+        "rows": _weekly_rows(progress, since, peak_change),
+        "criteria": _criteria_rows(criteria, reference_changes, peak, {s.week: s.date for s in sessions}),
         "changes": changes,
         "peak": peak,
         "peak_change": peak_change,
         "peak_plate_change": changes[PEAK_METRICS[peak] + "_plate"],
+        "peak_mdc_text": newtons(_mdc(peak_change)),
+        "peak_plate_mdc_text": newtons(_mdc(changes[PEAK_METRICS[peak] + "_plate"])),
         "sessions": sessions,
         "load": load,
         "leg": progress["leg"],
         "threshold": threshold,
-        "unreadable_trends": _unreadable_trends(trend),
-        "charts": {
-            "chart-reps": to_json(
-                progress_figure(weeks, trend, "reps_normalized", "Repetitions, normalised", mdc95=_mdc(changes["reps"]))
-            ),
-            "chart-force": to_json(
-                progress_figure(
-                    weeks,
-                    trend,
-                    "peak_force_normalized",
-                    f"{PEAK_LABELS[peak]}, normalised",
-                    mdc95=_mdc(peak_change),
-                )
-            ),
-            "chart-symmetry": to_json(symmetry_figure(weeks, threshold)),
-        },
+        "unreadable_trends": _unreadable_trends(progress["trend"]),
+        "charts": _charts(progress, lsi, changes, peak, threshold, since),
+        "weeks_since_surgery_now": weeks_since(patient.surgery_date),
     }
+
+
+@login_required
+def patient_detail(request, pk: int):
+    patient = get_object_or_404(Patient.objects.for_user(request.user).select_related("clinic"), pk=pk)
+    load, leg, peak = _selection(request, patient)
+    AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
+    context = {"patient": patient, **patient_page(patient, load=load, leg=leg, peak=peak)}
     return render(request, "sessions/patient_detail.html", context)
 
 

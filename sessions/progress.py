@@ -131,6 +131,13 @@ def patient_progress(
     }
 
 
+def weeks_since_surgery(patient: Patient, sessions) -> dict[int, int]:
+    """Programme week: whole weeks from the surgery to that week's session (empty without a surgery date)."""
+    if patient.surgery_date is None:
+        return {}
+    return {s.week: (s.date - patient.surgery_date).days // 7 for s in sessions}
+
+
 def _state(queryset) -> str:
     state = queryset.aggregate(n=Count("pk"), last=Max("modified"))
     return f"{state['n']}@{state['last'].isoformat() if state['last'] else 'none'}"

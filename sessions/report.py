@@ -12,29 +12,27 @@ import io
 from xml.sax.saxutils import escape
 
 from django.utils import timezone
-from reportlab.graphics.charts.legends import Legend
-from reportlab.graphics.charts.lineplots import LinePlot
-from reportlab.graphics.shapes import Drawing, String
-from reportlab.graphics.widgets.markers import makeMarker
+from reportlab.graphics.shapes import Drawing
 from reportlab.lib import colors
 from reportlab.lib.pagesizes import A4
 from reportlab.lib.styles import getSampleStyleSheet
 from reportlab.lib.units import mm
 from reportlab.platypus import Paragraph, SimpleDocTemplate, Spacer, Table, TableStyle
 
-from estimation import trend_text
+from estimation import lsi_mdc95, trend_text
 from patients.models import Patient
 
-from .criteria import PEAK_METRICS, clinic_default_peak, detectable_changes, patient_criteria
-from .progress import DEFAULT_LOAD, PEAK_LABELS, patient_progress
+from .charts import RAW_BLOCKS, newtons
+from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria, patient_lsi
+from .glance import weeks_since
+from .progress import DEFAULT_LOAD, PEAK_LABELS, patient_progress, weeks_since_surgery
+from .report_charts import ESTIMATED, MEASURED, THRESHOLD, Band, Series, chart
 
 #: What each peak force is, as the report names the one it charts (sessions.progress.PEAKS).
 PEAK_NAMES = {
     "window": "the largest force in the set (the paper's peak)",
     "repeatable": "the repeatable peak (the interquartile mean of the counted repetitions' peaks)",
 }
-CHARTS = {"reps_normalized": "Repetitions, normalised", "peak_force_normalized": "Peak force, normalised"}
-SIDES = {"estimated": colors.HexColor("#c0392b"), "measured": colors.HexColor("#7f8c8d")}
 HOW = {
     "estimated": (
         "Estimated values come from the stereo camera: the hips are triangulated in every frame, their "
@@ -44,7 +42,8 @@ HOW = {
     ),
     "measured": (
         "Measured values, where the session used an instrumented leg press, come from its pulley encoder "
-        "and force plate with the same rules."
+        "and force plate with the same rules. In the charts, red is the camera's estimate and grey the "
+        "instrumented machine's measurement."
     ),
     "normalised": (
         "Normalised values divide each week by the patient's best week on that leg; the trend is the "
@@ -62,63 +61,91 @@ def _number(value, digits: int = 0) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
-def _series(weeks: list[dict], trend: dict, key: str) -> tuple[list[list[tuple]], list[tuple]]:
-    """Each side's weekly points and its trend line's two ends, with (colour, dash, marker) per series."""
-    series, styles = [], []
-    for side, colour in SIDES.items():
-        points = [(w["week"], w[key][side]) for w in weeks if w[key][side] is not None]
+def _x_axis(weeks: list[int], since: dict[int, int]) -> tuple[dict[int, int], str]:
+    """Programme week to the chart's x, and its title: weeks since surgery where every week's session knows it."""
+    if since and all(w in since for w in weeks):
+        return {w: since[w] for w in weeks}, "weeks since surgery"
+    return {w: w for w in weeks}, "programme week"
+
+
+def _progress_chart(weeks: list[dict], trend: dict, key: str, title: str, mdc95: float | None, since: dict) -> Drawing:
+    """Estimated and measured normalised values with their trend lines, the MDC95 band and the intervals."""
+    x_of, x_title = _x_axis([w["week"] for w in weeks], since)
+    series = []
+    for side, colour, name in (
+        ("estimated", ESTIMATED, "estimated (camera)"),
+        ("measured", MEASURED, "measured (instrumented machine)"),
+    ):
+        shown = [w for w in weeks if w[key][side] is not None]
+        points = [(x_of[w["week"]], w[key][side]) for w in shown]
+        intervals = [tuple(w[key]["interval"]) if w[key].get("interval") else None for w in shown]
+        series.append(Series(name, colour, points, intervals=intervals if side == "estimated" else []))
         line = trend.get(key, {}).get(side)
-        if not points:
-            continue
-        series.append(points)
-        styles.append((colour, None, makeMarker("FilledCircle", size=3, fillColor=colour)))
-        if line and line["slope_per_week"] is not None:
-            series.append([(w, line["intercept"] + line["slope_per_week"] * w) for w in (points[0][0], points[-1][0])])
-            styles.append((colour, (2, 2), None))
-    return series, styles
+        if shown and line and line["slope_per_week"] is not None:
+            ends = (shown[0]["week"], shown[-1]["week"])
+            label = f"{side} trend: {trend_text(line, r_squared='r2')}"
+            series.append(
+                Series(
+                    label,
+                    colour,
+                    [(x_of[w], line["intercept"] + line["slope_per_week"] * w) for w in ends],
+                    line=True,
+                    dash=(2, 2),
+                )
+            )
+    return chart(
+        title,
+        series,
+        x_title=x_title,
+        y_title="fraction of the patient's best week",
+        band=_normalised_band(weeks, key, mdc95),
+    )
 
 
-def _legend(trend: dict, key: str) -> Legend:
-    legend = Legend()
-    legend.x, legend.y, legend.fontSize = 128 * mm, 50 * mm, 7
-    entries = []
-    for side, colour in SIDES.items():
-        line = trend.get(key, {}).get(side)
-        label = side
-        if line and line["slope_per_week"] is not None:
-            label = f"{side}: {trend_text(line, r_squared='r2')}"
-        entries.append((colour, label))
-    legend.colorNamePairs = entries
-    return legend
+def _normalised_band(weeks: list[dict], key: str, mdc95: float | None) -> Band | None:
+    """The first week's estimate +- the MDC95 on the normalised scale (the MDC95 over the patient's best)."""
+    raw = RAW_BLOCKS[key]
+    known = [w for w in weeks if w[raw]["estimated"] is not None and w[key]["estimated"]]
+    if mdc95 is None or not known:
+        return None
+    half = mdc95 / (known[0][raw]["estimated"] / known[0][key]["estimated"])
+    centre = known[0][key]["estimated"]
+    unit = newtons(mdc95) if raw == "peak_force_n" else f"{mdc95:.1f} repetitions"
+    return Band(centre - half, centre + half, f"first week +- MDC95 ({unit}): a change inside is noise")
 
 
-def _chart(weeks: list[dict], trend: dict, key: str, title: str) -> Drawing:
-    """Estimated and measured normalised values with their trend lines, as a vector drawing."""
-    drawing = Drawing(170 * mm, 62 * mm)
-    series, styles = _series(weeks, trend, key)
-    if not series:
-        drawing.add(String(14 * mm, 30 * mm, f"{title}: no processed sessions yet", fontSize=9))
-        return drawing
-    plot = LinePlot()
-    plot.x, plot.y, plot.width, plot.height = 14 * mm, 14 * mm, 110 * mm, 40 * mm
-    plot.data = series
-    for k, (colour, dash, marker) in enumerate(styles):
-        # The weekly values are points, not a line (a zero-width line would still print as a hairline).
-        plot.lines[k].strokeColor = colour if marker is None else None
-        plot.lines[k].symbol = marker
-        plot.lines[k].strokeWidth = 1
-        if dash:
-            plot.lines[k].strokeDashArray = dash
-    first, last = min(p[0] for s in series for p in s), max(p[0] for s in series for p in s)
-    plot.xValueAxis.valueMin, plot.xValueAxis.valueMax = first - 1, last + 1
-    plot.xValueAxis.valueStep = max(1, (last - first + 2) // 12)  # whole weeks, at most a dozen ticks
-    plot.xValueAxis.labelTextFormat = "%d"
-    plot.yValueAxis.valueMin = 0
-    drawing.add(plot)
-    drawing.add(String(14 * mm, 57 * mm, title, fontSize=10))
-    drawing.add(String(plot.x + plot.width / 2, 2 * mm, "programme week", fontSize=8, textAnchor="middle"))
-    drawing.add(_legend(trend, key))
-    return drawing
+def _lsi_chart(rows: list[dict], threshold: float, title: str, share: float | None, since: dict) -> Drawing:
+    """The LSI per week with its interval, the clinic's threshold and the first week's MDC95 band."""
+    x_of, x_title = _x_axis([r["week"] for r in rows], since)
+    points = [(x_of[r["week"]], r["lsi_pct"]) for r in rows]
+    series = [
+        Series(
+            "LSI, estimated",
+            ESTIMATED,
+            points,
+            intervals=[tuple(r["interval"]) if r["interval"] else None for r in rows],
+        )
+    ]
+    if points:
+        xs = [p[0] for p in points]
+        series.append(
+            Series(
+                f"clinic's threshold {threshold:.0f} %",
+                THRESHOLD,
+                [(min(xs), threshold), (max(xs), threshold)],
+                line=True,
+                dash=(4, 2),
+            )
+        )
+    band = None
+    if share is not None and points:
+        half = lsi_mdc95(points[0][1], share)
+        band = Band(
+            points[0][1] - half,
+            points[0][1] + half,
+            f"first week +- MDC95 ({half:.0f} points): a change inside is noise",
+        )
+    return chart(title, series, x_title=x_title, y_title="involved / uninvolved x 100 (%)", band=band)
 
 
 def _session_table(weeks: list[dict], dates: dict[int, str]) -> Table:
@@ -129,8 +156,8 @@ def _session_table(weeks: list[dict], dates: dict[int, str]) -> Table:
         "Reps meas.",
         "Peak est. (N)",
         "Peak meas. (N)",
-        "Sym. est. %",
-        "Sym. meas. %",
+        "Paper's sym. est. %",
+        "Paper's sym. meas. %",
     ]
     rows = [header]
     for w in weeks:
@@ -160,46 +187,51 @@ def _session_table(weeks: list[dict], dates: dict[int, str]) -> Table:
     return table
 
 
-def _criteria_lines(patient: Patient, dates: dict[int, str], peak: str) -> list[str]:
-    threshold = patient.clinic.symmetry_threshold_pct
-    criteria = patient_criteria(patient, threshold, peak=peak)
-    changes = detectable_changes([patient.clinic_id])
+def _criteria_lines(
+    criteria: dict | None, changes: dict, threshold: float, dates: dict[int, str], peak: str
+) -> list[str]:
     lines = []
-    for metric, label, unit in (("reps", "Repetitions", "repetitions"), ("peak_force_n", PEAK_LABELS[peak], "N")):
+    for metric, label in (("reps", "Repetitions"), ("peak_force_n", PEAK_LABELS[peak])):
         change = changes[PEAK_METRICS[peak] if metric == "peak_force_n" else metric]
-        mdc = f"MDC95 {change.mdc95:.3g} {unit} ({change.subjects} legs)" if change else "MDC95 not yet available"
+        size = (
+            (newtons(change.mdc95) if metric == "peak_force_n" else f"{change.mdc95:.1f} repetitions")
+            if change
+            else None
+        )
+        mdc = f"MDC95 {size} ({change.subjects} legs)" if change else "MDC95 not yet available"
         if criteria is None:
             lines.append(f"{label}: {mdc}.")
             continue
-        c = criteria[metric]
-        if c["lsi_pct"] is None:
+        status = criteria[metric]
+        if status.latest_pct is None:
             lines.append(f"{label}: no week with both legs tested yet; {mdc}.")
             continue
-        met = (
-            f"first met in week {c['first_met_week']} ({dates.get(c['first_met_week'], '-')})"
-            if c["first_met_week"]
-            else "not met yet"
-        )
         lines.append(
-            f"{label}: LSI {c['lsi_pct']:.1f} % in week {c['week']} against the clinic's {threshold:.0f} % "
-            f"threshold, {met}; {mdc}."
+            f"{label}: LSI {status.latest_pct:.0f} % in week {status.latest_week} "
+            f"({dates.get(status.latest_week, '-')}) against the clinic's {threshold:.0f} % threshold: "
+            f"{status.text}; {mdc}."
         )
     return lines
 
 
 def progress_report(patient: Patient) -> bytes:
     """The PDF bytes of one patient's report at 50 % body weight on the involved leg."""
-    peak = clinic_default_peak([patient.clinic_id])
+    changes, slopes = change_figures([patient.clinic_id], load=DEFAULT_LOAD)
+    peak = default_peak(changes, slopes)
     progress = patient_progress(patient, load=DEFAULT_LOAD, peak=peak)
     sessions = list(patient.sessions.order_by("week", "date"))
+    since = weeks_since_surgery(patient, sessions)
     dates = {s.week: s.date.isoformat() for s in sessions}
+    threshold = patient.clinic.symmetry_threshold_pct
     styles = getSampleStyleSheet()
     body, small = styles["BodyText"], styles["BodyText"].clone("small", fontSize=8, leading=10)
     span = f"{sessions[0].date.isoformat()} to {sessions[-1].date.isoformat()}" if sessions else "no sessions yet"
+    surgery = "-"
+    if patient.surgery_date:
+        surgery = f"{patient.surgery_date.isoformat()} ({weeks_since(patient.surgery_date)} weeks before this report)"
     facts = [
         f"Clinic: {patient.clinic.name}",
-        f"Group: {patient.get_group_display()}; involved leg: {patient.involved_leg or '-'}; "
-        f"surgery: {patient.surgery_date.isoformat() if patient.surgery_date else '-'}",
+        f"Group: {patient.get_group_display()}; involved leg: {patient.involved_leg or '-'}; surgery: {surgery}",
         f"Sessions: {span}; report made {timezone.localdate().isoformat()}",
         f"Leg charted: {progress['leg']}, at {100 * DEFAULT_LOAD:.0f} % body weight",
         f"Peak force charted and tabled: {PEAK_NAMES[peak]}",
@@ -207,13 +239,25 @@ def progress_report(patient: Patient) -> bytes:
     story = [Paragraph(escape(f"Leg-press progress report: patient {patient.code}"), styles["Title"])]
     story += [Paragraph(escape(line), body) for line in facts]
     story += [Spacer(1, 4 * mm), Paragraph("Return-to-sport criteria", styles["Heading2"])]
-    story += [Paragraph(line, body) for line in _criteria_lines(patient, dates, peak)]
-    story += [Paragraph(HOW["criteria"], small), Paragraph("Progress", styles["Heading2"])]
-    for key, title in (
-        ("reps_normalized", "Repetitions, normalised"),
-        ("peak_force_normalized", "Peak force, normalised"),
+    criteria = patient_criteria(patient, threshold, peak=peak)
+    story += [Paragraph(escape(line), body) for line in _criteria_lines(criteria, changes, threshold, dates, peak)]
+    story += [Paragraph(HOW["criteria"], small)]
+    lsi = patient_lsi(patient, load=DEFAULT_LOAD, peak=peak)
+    if lsi is not None:
+        metric = PEAK_METRICS[peak]
+        story.append(_lsi_chart(lsi["reps"], threshold, "LSI, repetitions", _share(changes["reps"]), since))
+        story.append(
+            _lsi_chart(
+                lsi["peak_force_n"], threshold, f"LSI, {PEAK_LABELS[peak].lower()}", _share(changes[metric]), since
+            )
+        )
+    story.append(Paragraph("Progress", styles["Heading2"]))
+    for key, title, metric in (
+        ("reps_normalized", "Repetitions, normalised", "reps"),
+        ("peak_force_normalized", f"{PEAK_LABELS[peak]}, normalised", PEAK_METRICS[peak]),
     ):
-        story.append(_chart(progress["weeks"], progress["trend"], key, title))
+        mdc = changes[metric].mdc95 if changes[metric] else None
+        story.append(_progress_chart(progress["weeks"], progress["trend"], key, title, mdc, since))
     story += [Paragraph(HOW["normalised"], small), Paragraph("Sessions", styles["Heading2"])]
     story += [_session_table(progress["weeks"], dates), Spacer(1, 3 * mm)]
     story += [Paragraph(HOW["estimated"], small), Paragraph(HOW["measured"], small)]
@@ -223,3 +267,7 @@ def progress_report(patient: Patient) -> bytes:
     )
     document.build(story)
     return out.getvalue()
+
+
+def _share(change) -> float | None:
+    return change.relative_mdc95 if change else None

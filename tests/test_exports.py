@@ -15,6 +15,7 @@ from pypdf import PdfReader
 
 from patients.models import AuditEvent
 from sessions.criteria import clinic_default_peak
+from sessions.progress import PEAK_LABELS
 from sessions.report import PEAK_NAMES
 
 
@@ -204,9 +205,10 @@ def test_it_makes_a_vector_pdf_report_with_the_criteria_and_sessions(clinic_worl
     text = " ".join(page.extract_text() for page in reader.pages)
     for expected in ("patient P01", "Clinic A", "Return-to-sport criteria", "LSI", "MDC95", "2026-01-12", "Sessions"):
         assert expected in text, expected
-    assert "Repetitions, normalised" in text and "Peak force, normalised" in text
-    # The table shows the peak the report charts: the clinic's default.
+    # The table and charts show the peak the report charts: the clinic's default.
     peak = clinic_default_peak([patient.clinic_id])
+    assert "Repetitions, normalised" in text and f"{PEAK_LABELS[peak]}, normalised" in text
+    assert "LSI, repetitions" in text and "clinic's threshold 90 %" in text  # the criterion charted, its key
     assert f"Peak force charted and tabled: {PEAK_NAMES[peak]}" in " ".join(text.split())
     prefix = "peak_force" if peak == "window" else "repeatable_peak"
     for trial in (two_weeks["left1"], two_weeks["left2"]):  # the charted (involved) leg's numbers, as the table rounds
@@ -214,7 +216,7 @@ def test_it_makes_a_vector_pdf_report_with_the_criteria_and_sessions(clinic_worl
         estimated, measured = getattr(run, f"{prefix}_estimated_n"), getattr(run, f"{prefix}_measured_n")
         assert f"{estimated:.0f}" in text and f"{measured:.0f}" in text
     left, right = two_weeks["left2"].current_run, two_weeks["right2"].current_run
-    assert f"LSI {100 * left.reps_estimated / right.reps_estimated:.1f} % in week 2" in text
+    assert f"LSI {100 * left.reps_estimated / right.reps_estimated:.0f} % in week 2" in text
     assert all(not page.images for page in reader.pages)  # the charts are drawn, not pasted as pictures
 
 

@@ -225,9 +225,10 @@ def test_the_patient_page_gives_the_criteria_and_the_clinics_mdc(clinic_world, c
     client.force_login(clinic_world["owner"])
     page = client.get(f"/patients/{patient.pk}/?peak=window").content.decode()
     assert "Return-to-sport criteria" in page
-    assert '<span class="lsi meets">98 %</span> (week 4)' in page  # 980 / 1000 N
-    assert '<span class="lsi meets">100 %</span> (week 4)' in page  # 10 / 10 repetitions
-    assert "week 3, 26 Jan 2026" in page  # peak: 920 / 990 = 93 % first meets 90 % in week 3
+    assert '<span class="lsi meets">98 %</span> (week 4, 2 Feb 2026)' in page  # 980 / 1000 N
+    assert '<span class="lsi meets">100 %</span> (week 4, 2 Feb 2026)' in page  # 10 / 10 repetitions
+    # Peak: 70, 84, 93, 98 %; repetitions 70, 80, 90, 100 %: both meet 90 % from week 3 on.
+    assert page.count("<td>met since week 3</td>") == 2
     # Three stable legs, each with differences +10, -20, +10 (mean 0): SEM^2 = 3 x 600 / (2 x (9 - 3)) = 150,
     # MDC95 = 1.96 x sqrt(2) x sqrt(150) = 33.9 N.
     assert "34 N (3 legs)" in page
