@@ -36,6 +36,7 @@ urlpatterns = [
     path("patients/<int:patient_pk>/sessions/<int:pk>/", session_views.session_edit, name="page-session-edit"),
     path("trials/<int:pk>/", session_views.trial_detail, name="page-trial"),
     path("trials/<int:pk>/rerun/", session_views.trial_rerun, name="page-trial-rerun"),
+    path("trials/<int:pk>/geometry.json", session_views.trial_geometry, name="page-trial-geometry"),
     path("trials/<int:pk>/repetitions.csv", session_views.trial_repetitions_csv, name="page-trial-repetitions-csv"),
     path("trials/<int:pk>/overlays/<int:file_id>/", session_views.trial_overlay, name="page-trial-overlay"),
     path("cohort/", session_pages.cohort, name="page-cohort"),

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from django import forms
 from django.contrib.auth.decorators import login_required
-from django.http import FileResponse, Http404
+from django.core.exceptions import PermissionDenied
+from django.http import FileResponse, Http404, HttpResponse
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
 
@@ -23,6 +24,31 @@ def _trial(request, pk: int) -> Trial:
     return get_object_or_404(Trial.objects.for_user(request.user).select_related(*related), pk=pk)
 
 
+#: How the per-rep table names the flags other than ``incomplete`` (``estimation.repetitions``).
+FLAG_NOTES = {"slam": "slammed: a fast catch", "break": "a long pause after it"}
+
+
+def repetition_rows(repetitions: list[dict]) -> list[dict]:
+    """Each repetition once, with one status: counted, counted on a short range, or not counted.
+
+    The core flags ``incomplete`` both a push the rule does not count and a counted one whose range
+    falls short of the set's best (``estimation.repetitions.repetition_table``); the page says which.
+    """
+    best = max((r["range_m"] for r in repetitions if r.get("range_m") is not None), default=None)
+    rows = []
+    for rep in repetitions:
+        flags = rep.get("flags") or []
+        if not rep.get("counted", True):
+            status = "not counted: the push did not rise past the mean"
+        elif "incomplete" in flags and best:
+            status = f"counted, short range ({100 * rep['range_m'] / best:.0f} % of the set's best)"
+        else:
+            status = "counted"
+        notes = [FLAG_NOTES.get(flag, flag) for flag in flags if flag != "incomplete"]
+        rows.append({**rep, "status": status, "notes": notes})
+    return rows
+
+
 @login_required
 def trial_detail(request, pk: int):
     trial = _trial(request, pk)
@@ -33,8 +59,6 @@ def trial_detail(request, pk: int):
         charts["chart-displacement"] = to_json(
             series_figure(result["displacement"], "estimated_m", "measured_m", "Sled displacement", "m")
         )
-        if result.get("geometry"):
-            charts["chart-geometry"] = to_json(geometry_figure(result["geometry"]))
         if result["force"]["estimated_n"]:
             charts["chart-force"] = to_json(
                 series_figure(result["force"], "estimated_n", "measured_n", "Foot-plate force", "N")
@@ -43,9 +67,22 @@ def trial_detail(request, pk: int):
         "trial": trial,
         "result": result,
         "charts": charts,
+        "repetitions": repetition_rows(result.get("repetitions") or []) if result else [],
+        "has_geometry": bool(result and result.get("geometry")),
+        "is_admin": Trial.objects.administered_by(request.user).filter(pk=trial.pk).exists(),
         "overlays": trial.files.filter(kind=TrialFile.OVERLAY).order_by("name"),
     }
     return render(request, "sessions/trial.html", context)
+
+
+@login_required
+def trial_geometry(request, pk: int):
+    """The hip's 3-D cloud as a Plotly figure, fetched when the therapist asks for it (WebGL is slow to start)."""
+    trial = _trial(request, pk)
+    result = trial.current_run.document() if trial.current_run else None
+    if not result or not result.get("geometry"):
+        raise Http404("the trial has no 3-D geometry")
+    return HttpResponse(to_json(geometry_figure(result["geometry"])), content_type="application/json")
 
 
 @login_required
@@ -77,6 +114,8 @@ def trial_overlay(request, pk: int, file_id: int):
 @require_POST
 def trial_rerun(request, pk: int):
     trial = _trial(request, pk)
+    if not Trial.objects.administered_by(request.user).filter(pk=trial.pk).exists():
+        raise PermissionDenied("only a clinic admin may re-run a trial")
     if trial.status != Trial.RUNNING:
         enqueue(trial, reprocess=True)
         AuditEvent.record(request.user, trial.session.patient, AuditEvent.CHANGE, f"trial {trial.pk} re-run")

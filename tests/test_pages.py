@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 from django.test import Client
 
+from patients.models import Machine
 from sessions.bundles import import_path
 from sessions.charts import geometry_figure
 from sessions.models import Trial
 from sessions.tasks import process_trial
+from sessions.views import repetition_rows
 from tests.conftest import zip_folder
 
 
@@ -61,12 +63,51 @@ def test_the_patient_page_shows_the_charts_and_the_formula(clinic_world, done_tr
 def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) -> None:
     page = _client(clinic_world["owner"]).get(f"/trials/{done_trial.pk}/").content.decode()
     assert 'data-chart="chart-displacement"' in page and 'data-chart="chart-force"' in page
-    assert 'data-chart="chart-geometry"' in page  # the hip cloud with the fitted rail line
-    assert "Peak velocity m/s" in page and "Re-run the estimation" in page
+    assert "Peak velocity m/s" in page and "Re-run the estimation" in page  # the owner is the clinic's admin
+    # Results lead: the numbers, the charts and the repetitions come before the quality details and the admin action.
+    assert page.index("Repetitions (est. / meas.)") < page.index('data-chart="chart-displacement"')
+    assert (
+        page.index('data-chart="chart-force"') < page.index("Peak velocity m/s") < page.index("Quality and processing")
+    )
+    assert page.index("Quality and processing") < page.index("Re-run the estimation")
     quality = done_trial.current_run.document()["quality"]
     assert ("Shared image motion taken out" in page) == (quality.get("shared_image_motion_px") is not None)
     # The synthetic trial tracks both hips with its foot seen: its depth reading is shown.
     assert quality["rail_depth_m"] > 0 and f"{quality['rail_depth_m']:.2f} m from the camera" in page
+
+
+def test_the_hip_cloud_is_loaded_only_when_asked_for(clinic_world, done_trial) -> None:
+    """Regression: the WebGL cloud drew before anything else, and the page took 4-5 s to load."""
+    colleague = _client(clinic_world["colleague"])
+    page = colleague.get(f"/trials/{done_trial.pk}/").content.decode()
+    assert 'data-chart="chart-geometry"' not in page and "Show the hip's 3-D point cloud" in page
+    figure = colleague.get(f"/trials/{done_trial.pk}/geometry.json").json()
+    assert figure["data"][0]["type"] == "scatter3d" and figure["data"][1]["name"] == "rail line"
+    assert _client(clinic_world["outsider"]).get(f"/trials/{done_trial.pk}/geometry.json").status_code == 404
+
+
+def test_only_a_clinic_admin_is_offered_and_allowed_the_rerun(clinic_world, done_trial) -> None:
+    colleague = _client(clinic_world["colleague"])  # a therapist of the same clinic
+    assert "Re-run the estimation" not in colleague.get(f"/trials/{done_trial.pk}/").content.decode()
+    assert colleague.post(f"/trials/{done_trial.pk}/rerun/").status_code == 403
+    assert _client(clinic_world["owner"]).post(f"/trials/{done_trial.pk}/rerun/").status_code == 302
+
+
+def test_each_repetition_is_listed_once_with_one_status() -> None:
+    """Regression: a counted repetition on a short range read "counted: yes" beside the flag "incomplete"."""
+    rows = repetition_rows(
+        [
+            {"range_m": 0.40, "counted": True, "flags": []},
+            {"range_m": 0.30, "counted": True, "flags": ["incomplete", "slam"]},
+            {"range_m": 0.05, "counted": False, "flags": ["incomplete"]},
+        ]
+    )
+    assert [r["status"] for r in rows] == [
+        "counted",
+        "counted, short range (75 % of the set's best)",
+        "not counted: the push did not rise past the mean",
+    ]
+    assert rows[1]["notes"] == ["slammed: a fast catch"] and rows[2]["notes"] == []
 
 
 def test_the_trial_page_names_the_feet_the_shared_motion_was_read_off(clinic_world, done_trial) -> None:
@@ -166,7 +207,6 @@ def test_patients_and_machines_are_managed_with_validated_forms(clinic_world, tr
         "friction_n": 0,
         "viscous_ns_per_m": 0,
         "moving_mass_fraction": 1,
-        "pose_regions": "{}",
     }
     with open(trial_bundle / "keypoints.csv", "rb") as wrong:
         bad = owner.post(f"/machines/{machine.pk}/", {**fields, "calibration_upload": wrong})
@@ -175,7 +215,27 @@ def test_patients_and_machines_are_managed_with_validated_forms(clinic_world, tr
         assert owner.post(f"/machines/{machine.pk}/", {**fields, "calibration_upload": good}).status_code == 302
     machine.refresh_from_db()
     assert len(machine.calibration_sha256) == 64
+    assert machine.pose_regions == {}  # no edge given: no region
     assert _client(clinic_world["outsider"]).get(f"/machines/{machine.pk}/").status_code == 404
+
+
+def test_the_machine_page_is_a_form_with_units_and_pixel_regions(clinic_world, trial_bundle) -> None:
+    """Regression: the machine page showed raw names ("Friction n") and a JSON textarea for the pose regions."""
+    owner, machine = _client(clinic_world["owner"]), clinic_world["machine_a"]
+    page = owner.get(f"/machines/{machine.pk}/").content.decode()
+    assert "Dry friction (N)" in page and "Viscous damping (N s/m)" in page and "Friction n" not in page
+    assert "<textarea" not in page and "left camera: machine region, left edge (px)" in page
+    fields = {"name": machine.name, **{f: getattr(machine, f) for f in Machine.PARAMETERS}}
+    edges = {"region_left_x0": 10, "region_left_y0": 20, "region_left_x1": 600, "region_left_y1": 700}
+    assert owner.post(f"/machines/{machine.pk}/", {**fields, **edges}).status_code == 302
+    machine.refresh_from_db()
+    assert machine.pose_regions == {"left": [10, 20, 600, 700]}
+    half = owner.post(f"/machines/{machine.pk}/", {**fields, "region_right_x0": 5})
+    assert "give all four edges of the right camera region, or none" in half.content.decode()
+    backwards = owner.post(f"/machines/{machine.pk}/", {**fields, **edges, "region_left_x1": 5})
+    assert backwards.status_code == 200 and "error" in backwards.content.decode()
+    machine.refresh_from_db()
+    assert machine.pose_regions == {"left": [10, 20, 600, 700]}  # nothing stored from a refused form
 
 
 def test_the_tables_export_as_csv(clinic_world, done_trial) -> None:
