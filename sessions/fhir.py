@@ -27,6 +27,7 @@ from fhir.resources.R4B.codesystem import CodeSystem
 from fhir.resources.R4B.device import Device
 from fhir.resources.R4B.observation import Observation
 from fhir.resources.R4B.patient import Patient as FhirPatient
+from fhir.resources.R4B.procedure import Procedure
 
 from estimation import percent_symmetry
 from patients.models import Patient
@@ -222,8 +223,7 @@ def _trial_entries(patient_url: str, trial: Trial) -> list[dict]:
     """Repetitions, peak force and displacement range of one trial, estimated and measured."""
     run, date = trial.current_run, trial.session.date.isoformat()
     document = run.document()
-    code, display = LEG_SITES[trial.leg]
-    site = {"coding": [{"system": SNOMED, "code": code, "display": display}]}
+    site = _leg_site(trial.leg)
     values = {
         "repetitions": (run.reps_estimated, run.reps_measured),
         "peak-force": (run.peak_force_estimated_n, run.peak_force_measured_n),
@@ -261,6 +261,34 @@ def _symmetry_entries(patient_url: str, key: str, load: float | None, left: Tria
     return entries
 
 
+PROCEDURE_SYSTEM = "urn:aclpress:procedure"
+
+
+def _surgery_entry(patient_url: str, patient: Patient) -> list[dict]:
+    """The reconstruction as a completed Procedure on its date, where the patient's record has one.
+
+    The code is text only: no SNOMED CT or LOINC code is claimed that this project has not checked.
+    The body site is the involved leg's.
+    """
+    if patient.surgery_date is None:
+        return []
+    key = f"patient-{patient.pk}-acl-reconstruction"
+    procedure = Procedure(
+        identifier=[{"system": PROCEDURE_SYSTEM, "value": key}],
+        status="completed",
+        code={"text": "Anterior cruciate ligament reconstruction"},
+        subject={"reference": patient_url},
+        performedDateTime=patient.surgery_date.isoformat(),
+        bodySite=[_leg_site(patient.involved_leg)] if patient.involved_leg else None,
+    )
+    return [_entry("procedure", key, procedure, f"identifier={PROCEDURE_SYSTEM}|{key}")]
+
+
+def _leg_site(leg: str) -> dict:
+    code, display = LEG_SITES[leg]
+    return {"coding": [{"system": SNOMED, "code": code, "display": display}]}
+
+
 def patient_bundle(patient: Patient) -> dict:
     """The FHIR ``transaction`` Bundle of one patient's processed trials, as JSON-ready data."""
     identifier = {"system": f"urn:aclpress:clinic:{patient.clinic_id}:patient", "value": patient.code}
@@ -271,7 +299,12 @@ def patient_bundle(patient: Patient) -> dict:
         .select_related("session", "current_run", "machine")
         .order_by("session__week", "processed_at")
     )
-    entries = [code_system(), *_device_entries(trials), patient_entry]
+    entries = [
+        code_system(),
+        *_device_entries(trials),
+        patient_entry,
+        *_surgery_entry(patient_entry["fullUrl"], patient),
+    ]
     pairs: dict[tuple[int, float | None], dict[str, Trial]] = {}
     for trial in trials:
         entries += _trial_entries(patient_entry["fullUrl"], trial)

@@ -5,7 +5,7 @@ estimator (``tests/test_synth.py`` checks it with ``estimation`` made unimportab
 computes its truth from its own simulation.
 """
 
-from .cohort import CohortSpec, generate_cohort
+from .cohort import DEMO_RECOVERIES, CohortSpec, Recovery, generate_cohort
 from .families import FAMILIES, HELD_OUT, TUNING, Family
 
-__all__ = ["FAMILIES", "HELD_OUT", "TUNING", "CohortSpec", "Family", "generate_cohort"]
+__all__ = ["DEMO_RECOVERIES", "FAMILIES", "HELD_OUT", "TUNING", "CohortSpec", "Family", "Recovery", "generate_cohort"]

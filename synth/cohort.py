@@ -32,6 +32,37 @@ FULL_COHORT_TESTS = 505
 
 
 @dataclass(frozen=True)
+class Recovery:
+    """One ACLR patient's involved leg over the programme, relative to the healthy leg's strength.
+
+    The strength rises from ``start`` in week 1 towards ``plateau`` with a time constant of
+    ``weeks`` (reaching the plateau in week 12 up to the exponential's remainder); ``pause_factor``
+    lengthens the involved leg's rests between repetitions (an endurance deficit that costs
+    repetitions, not force). ``surgery_weeks`` is how long before week 1 the reconstruction was.
+    """
+
+    start: float
+    plateau: float
+    weeks: float = 5.0
+    pause_factor: float = 1.0
+    surgery_weeks: int = 6
+
+    def strength(self, week: int) -> float:
+        return self.start + (self.plateau - self.start) * (1 - math.exp(-week / self.weeks)) / (
+            1 - math.exp(-12 / self.weeks)
+        )
+
+
+#: ``make demo``'s three ACLR patients: one who crosses a 90 % peak-force LSI around week 9 and is
+#: ready, one who plateaus below it, and one whose force recovers while the repetitions lag.
+DEMO_RECOVERIES = (
+    Recovery(start=0.0, plateau=1.0, weeks=14.0, surgery_weeks=8),
+    Recovery(start=0.0, plateau=0.35, weeks=3.0, surgery_weeks=10),
+    Recovery(start=0.6, plateau=1.0, weeks=3.0, pause_factor=3.0, surgery_weeks=7),
+)
+
+
+@dataclass(frozen=True)
 class CohortSpec:
     """Size of a synthetic cohort."""
 
@@ -42,6 +73,8 @@ class CohortSpec:
     target_tests: int | None = FULL_COHORT_TESTS
     #: Length of each recording (s): the paper's 35-s test, or longer for the long-recording benchmark.
     duration_s: float = DURATION_S
+    #: The first ACLR patients' recoveries as given (the others drawn at random): the demo's story.
+    recoveries: tuple[Recovery, ...] = ()
 
     @classmethod
     def small(cls, camera_hz: float = 8.0) -> CohortSpec:
@@ -55,7 +88,14 @@ class CohortSpec:
         140 of the 240 possible tests (the full cohort keeps 505 of 1,152): enough that most weeks of
         each patient's involved leg at 50 % body weight have a trial, so the trends mean something.
         """
-        return cls(aclr_patients=3, control_patients=2, weeks=12, camera_hz=camera_hz, target_tests=140)
+        return cls(
+            aclr_patients=3,
+            control_patients=2,
+            weeks=12,
+            camera_hz=camera_hz,
+            target_tests=140,
+            recoveries=DEMO_RECOVERIES,
+        )
 
 
 def _hidden_machine(rng: np.random.Generator, family: Family) -> dict[str, float]:
@@ -121,7 +161,7 @@ def generate_trial(
     out: Path, truth_csv: Path, rng: np.random.Generator, setting: _Setting, test: tuple
 ) -> dict[str, object]:
     """Write one trial bundle into ``out`` and its true series to ``truth_csv``; returns its truth record."""
-    patient, week, leg, load, capacity = test
+    patient, week, leg, load, capacity, pause = test
     family = setting.family
     out.mkdir(parents=True, exist_ok=True)
     mass = float(patient["mass_kg"])
@@ -130,7 +170,14 @@ def generate_trial(
     beta = math.radians(family.machine["beta_deg"])
     travel = full_range(thigh, shank)
     plan = sled_motion(
-        rng, family, capacity=capacity, load_fraction=load, range_m=travel, week=week, duration_s=setting.duration_s
+        rng,
+        family,
+        capacity=capacity,
+        load_fraction=load,
+        range_m=travel,
+        week=week,
+        duration_s=setting.duration_s,
+        pause_factor=pause,
     )
     force = true_force(plan.time_s, plan.displacement_m, family, patient_mass_kg=mass, weight_mass_kg=weight,
                        hidden=setting.hidden)  # fmt: skip
@@ -195,7 +242,7 @@ def _patient(rng: np.random.Generator, family: Family, pid: str, aclr: bool) -> 
 
 
 def _programme(rng: np.random.Generator, family: Family, spec: CohortSpec) -> tuple[list[dict], list[tuple]]:
-    """The patients, and every test of the programme: (patient, week, leg, load, capacity at that load)."""
+    """The patients, and every test of the programme: (patient, week, leg, load, capacity, pause factor)."""
     patients: list[dict] = []
     plan: list[tuple] = []
     for k in range(spec.aclr_patients + spec.control_patients):
@@ -204,15 +251,23 @@ def _programme(rng: np.random.Generator, family: Family, spec: CohortSpec) -> tu
         patient = _patient(rng, family, pid, aclr)
         patients.append(patient)
         start, gain, healthy = rng.uniform(0.62, 0.8), rng.uniform(0.12, 0.25), rng.uniform(0.95, 1.05)
+        story = spec.recoveries[k] if aclr and k < len(spec.recoveries) else None
+        if story is not None:
+            patient["surgery_weeks_before_week1"] = story.surgery_weeks
         for week in range(1, (spec.weeks if aclr else 1) + 1):
-            recovered = start + gain * (1 - math.exp(-week / 5.0)) / (1 - math.exp(-12 / 5.0))
+            if story is not None:
+                recovered = healthy * story.strength(week)
+            else:
+                recovered = start + gain * (1 - math.exp(-week / 5.0)) / (1 - math.exp(-12 / 5.0))
             for load in (0.3, 0.5):
                 for leg in ("left", "right"):
+                    pause = 1.0
                     if aclr and leg == patient["involved_leg"]:
                         capacity = min(recovered + rng.normal(0, 0.02), healthy)
+                        pause = story.pause_factor if story is not None else 1.0
                     else:
                         capacity = healthy + rng.normal(0, 0.02)
-                    plan.append((patient, week, leg, load, capacity))
+                    plan.append((patient, week, leg, load, capacity, pause))
     return patients, plan
 
 
@@ -238,14 +293,17 @@ def generate_cohort(
         trial_rng = np.random.default_rng(rng.integers(2**63))
         if not kept:
             continue
-        patient, week, leg, load, _ = test
+        patient, week, leg, load = test[:4]
         rel = f"{patient['id']}/week{week:02d}/{leg}_{round(load * 100)}"
         truth_csv = out / "ground_truth" / f"{rel.replace('/', '_')}.csv"
         truth_trials[rel] = generate_trial(out / rel, truth_csv, trial_rng, setting, test)
         truth_trials[rel]["series"] = str(truth_csv.relative_to(out))
     cohort = {
         "format": "aclpress-cohort/1",
-        "patients": [{k: p[k] for k in ("id", "group", "involved_leg", "mass_kg")} for p in patients],
+        "patients": [
+            {k: p[k] for k in ("id", "group", "involved_leg", "mass_kg", "surgery_weeks_before_week1") if k in p}
+            for p in patients
+        ],
     }
     (out / "cohort.json").write_text(json.dumps(cohort, indent=1))
     truth = {

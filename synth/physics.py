@@ -69,6 +69,7 @@ def sled_motion(
     range_m: float,
     week: int,
     duration_s: float = DURATION_S,
+    pause_factor: float = 1.0,
 ) -> SetPlan:
     """Sled displacement over one interval on a fine grid (``FINE_HZ``).
 
@@ -82,6 +83,9 @@ def sled_motion(
         The patient's full range of motion on this machine.
     duration_s : float
         Length of the recording: the set goes on to its end, and tires over it.
+    pause_factor : float
+        The rests between repetitions, as a multiple of a healthy leg's: a leg short of endurance
+        rests longer and does fewer repetitions at the same strength.
     """
     shape = PROFILES[family.profile]
     t = np.arange(0.0, duration_s + 1.0, 1.0 / FINE_HZ)
@@ -107,7 +111,7 @@ def sled_motion(
             ret *= 0.5
             flags["slam"] += 1
         top_hold = rng.uniform(0.03, 0.15)
-        pause = rng.uniform(0.12, 0.35) * slow
+        pause = rng.uniform(0.12, 0.35) * slow * pause_factor
         if did_break and clock > break_at:
             pause += rng.uniform(2.0, 3.0)
             did_break = False

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 import io
 import json
 import os
@@ -13,7 +14,7 @@ from django.test import Client
 from fhir.resources.R4B.bundle import Bundle
 from pypdf import PdfReader
 
-from patients.models import AuditEvent
+from patients.models import AuditEvent, Patient
 from sessions.criteria import clinic_default_peak
 from sessions.progress import PEAK_LABELS
 from sessions.report import PEAK_NAMES
@@ -171,6 +172,18 @@ def test_a_second_fhir_export_updates_and_creates_nothing(clinic_world, two_week
     assert all(o["device"]["reference"].startswith("Device/") for o in observations)
 
 
+def test_the_fhir_bundle_carries_the_surgery_as_a_procedure(clinic_world, two_weeks) -> None:
+    assert _of_type(Bundle.model_validate_json(_fhir(clinic_world)), "Procedure") == []  # no date, no Procedure
+    Patient.objects.filter(pk=clinic_world["patient_a"].pk).update(surgery_date=datetime.date(2025, 11, 3))
+    bundle = Bundle.model_validate_json(_fhir(clinic_world))
+    (procedure,) = _of_type(bundle, "Procedure")
+    (patient_entry,) = [e for e in bundle.entry if e.resource.__resource_type__ == "Patient"]
+    assert procedure.status == "completed" and str(procedure.performedDateTime) == "2025-11-03"
+    assert procedure.subject.reference == patient_entry.fullUrl
+    assert procedure.bodySite[0].coding[0].code == "32153003"  # the involved leg: left lower limb structure
+    _codes_defined_and_references_inside(bundle)
+
+
 def test_the_fhir_bundle_validates_under_the_npm_fhir_validator(clinic_world, two_weeks, tmp_path) -> None:
     """The R4 (4.0.1) structure definitions the npm ``fhir`` package bundles; ``make fhir-validator`` installs it."""
     modules = Path(
@@ -178,8 +191,9 @@ def test_the_fhir_bundle_validates_under_the_npm_fhir_validator(clinic_world, tw
     )
     if not (modules / "fhir").is_dir():
         pytest.fail(f"the npm fhir validator is missing in {modules}: run `make fhir-validator`")
+    Patient.objects.filter(pk=clinic_world["patient_a"].pk).update(surgery_date=datetime.date(2025, 11, 3))
     bundle = tmp_path / "bundle.json"
-    bundle.write_bytes(_fhir(clinic_world))
+    bundle.write_bytes(_fhir(clinic_world))  # with the surgery's Procedure
     script = (
         "const {Fhir} = require('fhir'); const fs = require('fs');"
         "const result = new Fhir().validate(JSON.parse(fs.readFileSync(process.argv[1])), {errorOnUnexpected: true});"

@@ -10,8 +10,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from estimation import run_cohort, run_trial
+from synth import DEMO_RECOVERIES, CohortSpec, Recovery, generate_cohort
 from synth.capture import Pose, body
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,3 +97,32 @@ def test_a_resting_foot_on_the_floor_stays_where_the_seat_would_have_carried_it(
     np.testing.assert_allclose(standing, np.broadcast_to(carried[0], standing.shape), atol=1e-12)
     np.testing.assert_array_equal(joints[True]["ankle_left"], joints[False]["ankle_left"])
     np.testing.assert_array_equal(joints[True]["hip_right"], joints[False]["hip_right"])
+
+
+def test_the_demo_cohort_tells_a_recovery(tmp_path: Path) -> None:
+    """The demo's three stories, in the simulator's own truth: strength, rests and the surgery dates."""
+    truth = generate_cohort(tmp_path, seed=7, spec=CohortSpec.demo(camera_hz=8.0))
+    patients = {p["id"]: p for p in json.loads((tmp_path / "cohort.json").read_text())["patients"]}
+    assert [patients[p]["surgery_weeks_before_week1"] for p in ("P01", "P02", "P03")] == [8, 10, 7]
+    assert "surgery_weeks_before_week1" not in patients["C01"]
+
+    def involved(pid: str, weeks: range, key: str, *, leg: str | None = None) -> float:
+        leg = leg or patients[pid]["involved_leg"]
+        rel = [f"{pid}/week{w:02d}/{leg}_50" for w in weeks]
+        return float(np.mean([truth["trials"][r][key] for r in rel if r in truth["trials"]]))
+
+    # Strength relative to the healthy leg (about 1, +-0.05): P01 from about 0 to about 1, P02 no higher
+    # than 0.35 of it plus the trial noise (0.02 sd), P03 recovered by the last weeks.
+    assert involved("P01", range(1, 3), "capacity") < 0.25 and involved("P01", range(11, 13), "capacity") > 0.85
+    assert involved("P02", range(9, 13), "capacity") < 0.45
+    assert involved("P03", range(9, 13), "capacity") > 0.9
+    # P03's rests, three times a healthy leg's, cost repetitions at that strength: a repetitions LSI short of 90 %.
+    other = "right" if patients["P03"]["involved_leg"] == "left" else "left"
+    assert involved("P03", range(9, 13), "reps") < 0.9 * involved("P03", range(9, 13), "reps", leg=other)
+
+
+def test_a_story_leaves_the_other_cohorts_draws_alone() -> None:
+    """Regression guard: the bench's cohorts (no stories) keep their random draws bit for bit."""
+    assert Recovery(0.7, 0.9).strength(12) == pytest.approx(0.9, abs=1e-12)
+    assert CohortSpec().recoveries == () and CohortSpec.small().recoveries == ()
+    assert len(DEMO_RECOVERIES) == CohortSpec.demo().aclr_patients

@@ -190,6 +190,12 @@ COHORT_SCHEMA: dict[str, Any] = {
                     "id": {"type": "string", "minLength": 1, "x-message": "needs a string id"},
                     "group": {"enum": ["aclr", "control"], "x-message": "group must be 'aclr' or 'control'"},
                     "involved_leg": {"enum": ["left", "right", None], "x-message": "must be 'left', 'right' or null"},
+                    "surgery_weeks_before_week1": {
+                        "type": "integer",
+                        "minimum": 0,
+                        "maximum": 520,
+                        "x-message": "must be a whole number of weeks from 0 to 520",
+                    },
                 },
             },
         },

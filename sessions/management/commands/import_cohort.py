@@ -47,6 +47,7 @@ class Command(BaseCommand):
                     "group": record["group"],
                     "involved_leg": record.get("involved_leg"),
                     "mass_kg": record.get("mass_kg"),
+                    "surgery_date": self._surgery_date(record, start_date),
                 },
             )
             for trial in (t for t in trials if t.patient == record["id"]):
@@ -70,6 +71,12 @@ class Command(BaseCommand):
                 if not no_queue:
                     enqueue(stored_trial)
         self.stdout.write(f"{stored} trials stored for {len(patients)} patients, {failed} refused")
+
+    @staticmethod
+    def _surgery_date(record: dict, start_date: datetime.date) -> datetime.date | None:
+        """cohort.json's optional ``surgery_weeks_before_week1`` (checked by the cohort schema) as a date."""
+        weeks = record.get("surgery_weeks_before_week1")
+        return None if weeks is None else start_date - datetime.timedelta(weeks=weeks)
 
     @staticmethod
     def _week(bundle: Path) -> int:
