@@ -55,15 +55,14 @@ def _glance(involved_leg: str, latest: dict[tuple[int, str], tuple]) -> Glance:
     return Glance(limb_symmetry_index(reps, other_reps), limb_symmetry_index(peak, other_peak), week, direction)
 
 
-def patient_glances(patients) -> dict[int, Glance]:
-    """A :class:`Glance` per ACLR patient with an involved leg (controls have none)."""
+def patient_glances(patients, *, peak_column: str = "current_run__peak_force_estimated_n") -> dict[int, Glance]:
+    """A :class:`Glance` per ACLR patient with an involved leg (controls have none).
+
+    ``peak_column`` is the estimated peak the LSI and the trend read (the clinic's charted peak).
+    """
     involved = {p.pk: p.involved_leg for p in patients if p.group == "aclr" and p.involved_leg}
     rows = done_at_reference_load(session__patient__in=list(involved)).values_list(
-        "session__patient_id",
-        "session__week",
-        "leg",
-        "current_run__reps_estimated",
-        "current_run__peak_force_estimated_n",
+        "session__patient_id", "session__week", "leg", "current_run__reps_estimated", peak_column
     )
     latest: dict[int, dict[tuple[int, str], tuple]] = {pk: {} for pk in involved}
     for patient, week, leg, reps, peak in rows:
@@ -73,6 +72,20 @@ def patient_glances(patients) -> dict[int, Glance]:
 
 def weeks_since(surgery: datetime.date | None, today: datetime.date | None = None) -> int | None:
     return ((today or datetime.date.today()) - surgery).days // 7 if surgery else None
+
+
+def attention(glance: Glance, threshold: float, failed: int) -> str | None:
+    """Why a patient needs the therapist's attention first, or ``None``.
+
+    A failed trial (its results are missing); or an LSI short of the threshold while the involved
+    leg's peak force is not rising (a plateau or a decline: the programme may need changing).
+    """
+    if failed:
+        return f"{failed} trial{'s' if failed > 1 else ''} failed"
+    short = [v for v in (glance.lsi_reps_pct, glance.lsi_peak_pct) if v is not None and v < threshold]
+    if short and glance.peak_trend in ("steady", "down"):
+        return f"short of {threshold:.0f} % and {'falling' if glance.peak_trend == 'down' else 'not rising'}"
+    return None
 
 
 _ARROWS = {"up": "\u2191 rising", "down": "\u2193 falling", "steady": "\u2192 steady"}

@@ -14,9 +14,17 @@ from estimation import TREND_LOAD_BW, DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
 from .charts import cohort_figure, lsi_figure, newtons, progress_figure, symmetry_figure, to_json
-from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria, patient_lsi
+from .criteria import (
+    MDC_COLUMNS,
+    PEAK_METRICS,
+    change_figures,
+    clinic_default_peak,
+    default_peak,
+    patient_criteria,
+    patient_lsi,
+)
 from .exports import csv_response
-from .glance import Glance, glance_cells, patient_glances, weeks_since
+from .glance import Glance, attention, glance_cells, patient_glances, weeks_since
 from .models import Trial
 from .progress import (
     DEFAULT_LOAD,
@@ -65,8 +73,9 @@ def patient_list(request):
     for patient in patients:  # all of them: the sort keys need every patient's glance
         patient.glance = glances.get(patient.pk, Glance())
         patient.weeks_since_surgery = weeks_since(patient.surgery_date)
-    sort = request.GET.get("sort", "code")
-    patients.sort(key=_SORTS.get(sort, _SORTS["code"]))
+        patient.attention = attention(patient.glance, threshold, patient.failed)
+    sort = request.GET.get("sort", "attention")
+    patients.sort(key=_SORTS.get(sort, _SORTS["attention"]))
     page = Paginator(patients, PATIENTS_PER_PAGE).get_page(request.GET.get("page"))
     for patient in page:
         patient.cells = glance_cells(patient.glance, threshold)
@@ -86,6 +95,7 @@ def patient_list(request):
 PATIENTS_PER_PAGE = 100
 #: ``?sort=`` keys of the patient list; patients without a value go last.
 _SORTS = {
+    "attention": lambda p: (p.attention is None, p.code),
     "code": lambda p: p.code,
     "lsi_reps": lambda p: (p.glance.lsi_reps_pct is None, p.glance.lsi_reps_pct or 0.0),
     "lsi_peak": lambda p: (p.glance.lsi_peak_pct is None, p.glance.lsi_peak_pct or 0.0),
@@ -97,10 +107,15 @@ _SORTS = {
 
 def _cached_glances(user, patients: list[Patient]) -> dict[int, Glance]:
     """:func:`patient_glances` of the caller's clinics, recomputed only when a trial, session or patient changes."""
-    key = "patient-glances:" + inputs_key(clinic_ids(user))
+    ids = clinic_ids(user)
+    key = "patient-glances:" + inputs_key(ids)
     glances = cache.get(key)
     if glances is None:
-        glances = patient_glances(Patient.objects.for_user(user).only("pk", "group", "involved_leg"))
+        peak = clinic_default_peak(ids)
+        column = MDC_COLUMNS[PEAK_METRICS[peak]][0]
+        glances = patient_glances(
+            Patient.objects.for_user(user).only("pk", "group", "involved_leg"), peak_column=column
+        )
         cache.set(key, glances, timeout=24 * 3600)
     return glances
 

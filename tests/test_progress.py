@@ -7,6 +7,7 @@ import datetime
 import io
 
 import pytest
+from django.db.models import F
 from django.test import Client
 
 from estimation.trends import linear_trend
@@ -203,6 +204,10 @@ def test_the_patient_list_shows_where_each_patient_stands(clinic_world, client) 
     other = Patient.objects.create(clinic=clinic_world["clinic_a"], code="P02", group="aclr", involved_leg="right")
     _trial(other, 1, "right", 0.5, (10, 10), (1000.0, 1000.0))
     _trial(other, 1, "left", 0.5, (10, 10), (1000.0, 1000.0))
+    # Both peaks alike, so the list's LSI reads the same whichever peak the clinic charts.
+    EstimationRun.objects.update(
+        repeatable_peak_estimated_n=F("peak_force_estimated_n"), repeatable_peak_measured_n=F("peak_force_measured_n")
+    )
     client.force_login(clinic_world["owner"])
     page = client.get("/?sort=lsi_reps").content.decode()
     assert '<span class="lsi short">80 %</span> <span class="muted">wk 3</span>' in page  # 8 / 10 reps
@@ -210,6 +215,25 @@ def test_the_patient_list_shows_where_each_patient_stands(clinic_world, client) 
     assert "rising" in page and "<td>10</td>" in page  # peaks 800 -> 950; ten weeks since surgery
     assert page.index(">P01<") < page.index(">P02<")  # 80 % sorts before 100 %
     assert client.get("/?sort=code").status_code == 200 and client.get("/?sort=nonsense").status_code == 200
+
+
+def test_the_patient_list_puts_who_needs_attention_first(clinic_world, client) -> None:
+    """A plateau short of the threshold, or a failed trial, sorts before a patient who is rising."""
+    rising = Patient.objects.create(clinic=clinic_world["clinic_a"], code="A01", group="aclr", involved_leg="left")
+    plateau = Patient.objects.create(clinic=clinic_world["clinic_a"], code="Z01", group="aclr", involved_leg="left")
+    for week in (1, 2, 3):
+        for patient, left_peak in ((rising, 700.0 + 100 * week), (plateau, 700.0)):
+            _trial(patient, week, "left", 0.5, (8, 8), (left_peak, left_peak))
+            _trial(patient, week, "right", 0.5, (10, 10), (1000.0, 1000.0))
+    EstimationRun.objects.update(repeatable_peak_estimated_n=F("peak_force_estimated_n"))
+    client.force_login(clinic_world["owner"])
+    page = client.get("/").content.decode()
+    assert page.index(">Z01<") < page.index(">A01<")  # the default sort: attention first, then the code
+    assert "short of 90 % and not rising" in page
+    failed = Trial.objects.filter(session__patient=rising).first()
+    Trial.objects.filter(pk=failed.pk).update(status=Trial.FAILED)
+    page = client.get("/").content.decode()
+    assert "1 trial failed" in page and page.index(">A01<") < page.index(">Z01<")  # both need it: by code
 
 
 def test_the_patient_page_gives_the_criteria_and_the_clinics_mdc(clinic_world, client) -> None:
