@@ -41,6 +41,7 @@ urlpatterns = [
     path("trials/<int:pk>/overlays/<int:file_id>/", session_views.trial_overlay, name="page-trial-overlay"),
     path("cohort/", session_pages.cohort, name="page-cohort"),
     path("upload/", session_views.upload, name="page-upload"),
+    path("upload/advanced/", session_views.upload_advanced, name="page-upload-advanced"),
     path("accounts/", include("django.contrib.auth.urls")),
     path("admin/", admin.site.urls),
     path("api-auth/", include("rest_framework.urls")),

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import datetime
+
 from django import forms
 from django.contrib.auth.decorators import login_required
 from django.core.exceptions import PermissionDenied
+from django.db import transaction
 from django.http import FileResponse, Http404, HttpResponse
 from django.shortcuts import get_object_or_404, redirect, render
 from django.views.decorators.http import require_POST
@@ -15,6 +18,7 @@ from patients.models import AuditEvent, Patient
 from .bundles import SINGLE_FILES, accept_upload
 from .charts import geometry_figure, series_figure, to_json
 from .dispatch import enqueue
+from .drop import classify_drop, session_for_date
 from .exports import csv_response
 from .models import LAST_WEEK, Session, Trial, TrialFile
 
@@ -144,8 +148,58 @@ class UploadForm(forms.Form):
         return data
 
 
+class DropForm(forms.Form):
+    """The one-drop upload: who, when, and the leg and load where the drop has no trial.json to say them."""
+
+    patient = forms.ModelChoiceField(queryset=Patient.objects.none())
+    date = forms.DateField(widget=forms.DateInput(attrs={"type": "date"}), help_text="the session's date")
+    leg = forms.ChoiceField(
+        required=False, choices=[("", "from the bundle's trial.json"), ("left", "left"), ("right", "right")]
+    )
+    load = forms.TypedChoiceField(
+        required=False,
+        coerce=float,
+        empty_value=None,
+        choices=[("", "from the bundle's trial.json"), ("0.3", "30 % body weight"), ("0.5", "50 % body weight")],
+    )
+
+    def __init__(self, *args, user=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.fields["patient"].queryset = Patient.objects.for_user(user)
+
+
 @login_required
 def upload(request):
+    """One drop zone: a bundle zip, trial.json with its files, or videos with a calibration."""
+    form = DropForm(request.POST or None, initial={"date": datetime.date.today()}, user=request.user)
+    if request.method == "POST" and form.is_valid():
+        trial = _accept_drop(request, form)
+        if trial is not None:
+            return redirect("page-trial", pk=trial.pk)
+    return render(request, "sessions/drop.html", {"form": form})
+
+
+def _accept_drop(request, form: DropForm) -> Trial | None:
+    """The dropped files as a stored, queued trial; ``None`` with the error shown by its field."""
+    patient, data = form.cleaned_data["patient"], form.cleaned_data
+    files = request.FILES.getlist("files")
+    try:
+        with transaction.atomic():  # a refused drop leaves no new session behind
+            session = session_for_date(patient, data["date"])
+            mass = session.body_mass_kg or patient.mass_kg
+            bundle, singles = classify_drop(files, leg=data["leg"] or None, load=data["load"], mass_kg=mass)
+            trial = accept_upload(session, machine=patient.clinic.machine_for(), bundle=bundle, files=singles)
+    except InputError as exc:
+        form.add_error(exc.field if exc.field in form.fields else None, str(exc))
+        return None
+    AuditEvent.record(request.user, patient, AuditEvent.UPLOAD, f"trial {trial.pk}")
+    enqueue(trial)
+    return trial
+
+
+@login_required
+def upload_advanced(request):
+    """The form with one input per trial file, for a bundle laid out by hand."""
     form = UploadForm(request.POST or None, request.FILES or None, user=request.user)
     if request.method == "POST" and form.is_valid():
         patient = form.cleaned_data["patient"]

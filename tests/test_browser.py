@@ -60,15 +60,21 @@ def test_a_therapist_uploads_a_trial_and_sees_its_charts(
     _log_in(page, live_server, "owner", "owner-pass-1")
     page.click("text=Upload")
     page.select_option("#id_patient", label="P01")
-    page.fill("#id_week", "1")
     page.fill("#id_date", "2026-01-05")
-    page.set_input_files("#id_bundle", str(zip_folder(trial_bundle, tmp_path / "trial.zip")))
-    page.click("button[type=submit]")
+    page.set_input_files("#id_files", str(zip_folder(trial_bundle, tmp_path / "trial.zip")))  # the drop zone's input
+    page.click("#drop-send")
     page.wait_for_selector("#status.done")
     for chart in ("chart-displacement", "chart-force"):
         page.wait_for_selector(f"#{chart} .main-svg")
         assert page.locator(f"#{chart} .scatterlayer .trace").count() == 2  # estimated and measured
     page.screenshot(path=str(ARTIFACTS / "trial.png"), full_page=True)
+    # A trial page with its results loads within 1.5 s: the 3-D cloud waits until it is asked for.
+    page.reload()
+    loaded = page.evaluate("performance.getEntriesByType('navigation')[0].loadEventEnd")
+    assert loaded < 1500, f"the trial page took {loaded:.0f} ms to load"
+    assert page.locator("#chart-geometry .main-svg").count() == 0
+    page.click("#show-geometry")
+    page.wait_for_selector("#chart-geometry .main-svg", timeout=20_000)
     page.click(f"text={clinic_world['patient_a'].code}")
     page.wait_for_selector("#chart-reps .main-svg")
     assert page.locator("#chart-symmetry .main-svg").count() >= 1  # plotly draws several layers
@@ -76,6 +82,27 @@ def test_a_therapist_uploads_a_trial_and_sees_its_charts(
     page.click("text=Cohort")
     page.wait_for_selector("#chart-reps .main-svg")
     page.screenshot(path=str(ARTIFACTS / "cohort.png"), full_page=True)
+
+
+def test_the_drop_zone_takes_files_dragged_onto_it(browser_page, live_server, clinic_world, trial_bundle) -> None:
+    """Files dropped (a DataTransfer, as a file manager's drag gives) are listed and sent with their upload progress."""
+    page = browser_page
+    _log_in(page, live_server, "owner", "owner-pass-1")
+    page.goto(f"{live_server.url}/upload/")
+    page.select_option("#id_patient", label="P01")
+    page.fill("#id_date", "2026-01-12")
+    names = ("trial.json", "calibration.conf", "keypoints.csv", "encoder.csv", "force_plate.csv")
+    contents = {name: (trial_bundle / name).read_text() for name in names}
+    page.evaluate(
+        """files => { const transfer = new DataTransfer();
+            for (const [name, text] of Object.entries(files)) transfer.items.add(new File([text], name));
+            document.getElementById("drop-zone").dispatchEvent(new DragEvent("drop", {dataTransfer: transfer})); }""",
+        contents,
+    )
+    assert page.locator("#drop-list li").count() == len(names)
+    page.click("#drop-send")
+    page.wait_for_selector("#status.done")
+    assert "week 2" in page.inner_text("h1")  # the session made from the date: 12 Jan is week 1's week on
 
 
 def test_another_clinics_patient_is_unreachable_in_the_browser(browser_page, live_server, clinic_world) -> None:

@@ -161,7 +161,8 @@ def test_an_upload_error_is_shown_next_to_the_field(clinic_world, trial_bundle, 
     (bad / "force_plate.csv").write_text("time_s,force_n\n0,1\n1,oops\n")
     with open(zip_folder(bad, tmp_path / "bad.zip"), "rb") as handle:
         response = _client(clinic_world["owner"]).post(
-            "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 2, "date": "2026-01-12", "bundle": handle}
+            "/upload/advanced/",
+            {"patient": clinic_world["patient_a"].pk, "week": 2, "date": "2026-01-12", "bundle": handle},
         )
     assert response.status_code == 200
     assert "force_plate.csv row 2: force_n: &#x27;oops&#x27; is not a number" in response.content.decode()
@@ -262,14 +263,14 @@ def test_the_upload_page_takes_single_files_too(clinic_world, trial_bundle) -> N
     handles = {k: open(trial_bundle / v, "rb") for k, v in names.items()}
     try:
         response = _client(clinic_world["owner"]).post(
-            "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19", **handles}
+            "/upload/advanced/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19", **handles}
         )
     finally:
         for handle in handles.values():
             handle.close()
     assert response.status_code == 302 and Trial.objects.count() == 1
     empty = _client(clinic_world["owner"]).post(
-        "/upload/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19"}
+        "/upload/advanced/", {"patient": clinic_world["patient_a"].pk, "week": 3, "date": "2026-01-19"}
     )
     assert "send a bundle zip, or trial.json and its files" in empty.content.decode()
 

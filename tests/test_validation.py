@@ -70,7 +70,9 @@ def test_it_keeps_one_session_per_patient_and_week(clinic_world, client) -> None
 def test_it_refuses_a_week_past_the_programme_on_the_upload_page(clinic_world, client) -> None:
     """Regression: week 2147483648 overflowed the integer column (a 500)."""
     client.force_login(clinic_world["owner"])
-    page = client.post("/upload/", {"patient": clinic_world["patient_a"].pk, "week": 2147483648, "date": "2026-01-12"})
+    page = client.post(
+        "/upload/advanced/", {"patient": clinic_world["patient_a"].pk, "week": 2147483648, "date": "2026-01-12"}
+    )
     assert page.status_code == 200 and "52" in page.content.decode()
 
 
