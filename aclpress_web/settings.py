@@ -7,7 +7,7 @@ usual AWS_* / AWS_S3_ENDPOINT_URL), ACLPRESS_VAR_DIR, ACLPRESS_MAX_UPLOAD_MB, AC
 ACLPRESS_MAX_UNZIPPED_MB, ACLPRESS_MAX_REQUEST_MB,
 ACLPRESS_TASK_TIME_LIMIT_S, ACLPRESS_HEARTBEAT_S, ACLPRESS_STALE_RUN_S, ACLPRESS_REDISPATCH_S,
 ACLPRESS_MAX_ATTEMPTS, ACLPRESS_SWEEP_EVERY_S, ACLPRESS_SCRATCH_DIR, ACLPRESS_STATIC_ROOT,
-ACLPRESS_TRUSTED_PROXIES.
+ACLPRESS_TRUSTED_PROXIES, ACLPRESS_INPUTS_KEY_TTL_S.
 """
 
 from __future__ import annotations
@@ -68,6 +68,9 @@ INSTALLED_APPS = [
 
 MIDDLEWARE = [
     "django.middleware.security.SecurityMiddleware",
+    # Pages carry their charts' JSON: compressed, a patient page is a sixth of its size (Django's
+    # BREACH mitigation pads each response; CSRF tokens are masked per request).
+    "django.middleware.gzip.GZipMiddleware",
     # Before anything reads the body (CSRF reads POST): an oversized request is refused unread.
     "aclpress_web.middleware.RequestSizeLimitMiddleware",
     "whitenoise.middleware.WhiteNoiseMiddleware",
@@ -93,6 +96,7 @@ TEMPLATES = [
                 "django.template.context_processors.request",
                 "django.contrib.auth.context_processors.auth",
                 "django.contrib.messages.context_processors.messages",
+                "aclpress_web.context.static_versions",
             ]
         },
     }
@@ -131,6 +135,9 @@ AXES_RESET_COOL_OFF_ON_FAILURE_DURING_LOCKOUT = False
 # on the address the first of them saw (X-Forwarded-For, aclpress_web.client_address); with 0 the
 # header is ignored, since a client could write any address into it.
 ACLPRESS_TRUSTED_PROXIES = env_int("ACLPRESS_TRUSTED_PROXIES", 0, minimum=0)
+# Seconds a process keeps a clinic's data key (sessions.progress.inputs_key) before reading it again:
+# pages and summaries cached on it may be that much older than the database; 0 reads it every time.
+ACLPRESS_INPUTS_KEY_TTL_S = env_int("ACLPRESS_INPUTS_KEY_TTL_S", 2, minimum=0)
 AXES_CLIENT_IP_CALLABLE = "aclpress_web.client_address.client_address"
 AXES_VERBOSE = False
 # API tokens expire this many hours after they were issued (POST /api/v1/auth/token/ issues a new
@@ -155,8 +162,17 @@ TIME_ZONE = "UTC"
 USE_TZ = True
 
 STATIC_URL = "static/"
-# plotly.js from the plotly package itself (no CDN): served at /static/plotly/plotly.min.js.
-STATICFILES_DIRS = [("plotly", str(Path(plotly.__file__).parent / "package_data"))]
+# plotly.js from the plotly package itself (no CDN), under its version (/static/plotly-7.2.0/plotly.min.js),
+# so a browser keeps it for good (WHITENOISE_IMMUTABLE_FILE_TEST) and an upgrade is a new address.
+PLOTLY_STATIC_DIR = f"plotly-{plotly.__version__}"
+STATICFILES_DIRS = [(PLOTLY_STATIC_DIR, str(Path(plotly.__file__).parent / "package_data"))]
+
+
+def _immutable(path: str, url: str) -> bool:
+    return url.startswith(f"/{STATIC_URL}{PLOTLY_STATIC_DIR}/")
+
+
+WHITENOISE_IMMUTABLE_FILE_TEST = _immutable
 # Collected at build time in the container image, so its own folder there (ACLPRESS_STATIC_ROOT),
 # apart from the run-time ACLPRESS_VAR_DIR; beside the rest of var/ otherwise.
 STATIC_ROOT = Path(env_str("ACLPRESS_STATIC_ROOT", str(VAR_DIR / "static")))

@@ -12,7 +12,7 @@ PASSWORD=demo-leg-press
 rm -rf "$ACLPRESS_VAR_DIR"
 $BIN/python manage.py migrate --verbosity 0
 $BIN/python manage.py add_clinic_user "Demo clinic" "$USER_NAME" --password "$PASSWORD" --admin
-$BIN/python -m estimation synth "$ACLPRESS_VAR_DIR/cohort" --seed 7 --demo --camera-hz 30
+$BIN/python -m estimation synth "$ACLPRESS_VAR_DIR/cohort" --seed 8 --demo --camera-hz 30
 $BIN/python manage.py import_cohort "Demo clinic" "$ACLPRESS_VAR_DIR/cohort"
 
 # -B: the embedded beat runs the sweeper, which recovers trials a killed worker or a lost message left.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+from dataclasses import dataclass
 
 from django.contrib.auth.decorators import login_required
 from django.core.cache import cache
@@ -40,55 +41,97 @@ from .progress import (
 
 @login_required
 def patient_list(request):
-    patients = Patient.objects.for_user(request.user).annotate(
-        last_session=Max("sessions__date"),
-        pending=Count("sessions__trials", filter=Q(sessions__trials__status__in=[Trial.QUEUED, Trial.RUNNING])),
-        failed=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.FAILED)),
-        done=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.DONE)),
-    )
     # A NUL cannot reach PostgreSQL's text comparison; codes never hold one anyway.
     query, group = request.GET.get("q", "").replace("\x00", "").strip(), request.GET.get("group", "")
-    if query:
-        patients = patients.filter(code__icontains=query)
-    if group in ("aclr", "control"):
-        patients = patients.filter(group=group)
+    rows = [
+        row
+        for row in _listed_patients(request.user)
+        if (not query or query.lower() in row.code.lower()) and (group not in ("aclr", "control") or row.group == group)
+    ]
     if request.GET.get("format") == "csv":
-        rows = [
-            {
-                "code": p.code,
-                "group": p.group,
-                "involved_leg": p.involved_leg,
-                "last_session": p.last_session,
-                "trials_done": p.done,
-                "in_progress": p.pending,
-                "failed": p.failed,
-            }
-            for p in patients
-        ]
-        return csv_response("patients.csv", rows)
-    machines = Machine.objects.for_user(request.user)
-    patients = list(patients)
-    glances = _cached_glances(request.user, patients)
-    threshold = _threshold(request.user)
-    for patient in patients:  # all of them: the sort keys need every patient's glance
-        patient.glance = glances.get(patient.pk, Glance())
-        patient.weeks_since_surgery = weeks_since(patient.surgery_date)
-        patient.attention = attention(patient.glance, threshold, patient.failed)
+        fields = ("code", "group", "involved_leg", "last_session")
+        counts = {"trials_done": "done", "in_progress": "pending", "failed": "failed"}
+        return csv_response(
+            "patients.csv",
+            [{**{f: getattr(r, f) for f in fields}, **{k: getattr(r, v) for k, v in counts.items()}} for r in rows],
+        )
     sort = request.GET.get("sort", "attention")
-    patients.sort(key=_SORTS.get(sort, _SORTS["attention"]))
-    page = Paginator(patients, PATIENTS_PER_PAGE).get_page(request.GET.get("page"))
-    for patient in page:
-        patient.cells = glance_cells(patient.glance, threshold)
+    rows.sort(key=_SORTS.get(sort, _SORTS["attention"]))
+    page = Paginator(rows, PATIENTS_PER_PAGE).get_page(request.GET.get("page"))
     context = {
         "patients": page,
         "page": page,
         "q": query,
         "group": group,
-        "machines": machines,
+        "machines": Machine.objects.for_user(request.user),
         "sort": sort,
-        "threshold": threshold,
+        "threshold": _threshold(request.user),
     }
     return render(request, "sessions/patient_list.html", context)
+
+
+@dataclass(frozen=True)
+class ListedPatient:
+    """One row of the patient list: the patient's facts, processing counts and where they stand."""
+
+    pk: int
+    code: str
+    group: str
+    group_display: str
+    involved_leg: str | None
+    weeks_since_surgery: int | None
+    last_session: datetime.date | None
+    pending: int
+    failed: int
+    done: int
+    glance: Glance
+    attention: str | None
+    cells: tuple[str, str, str]
+
+
+def _listed_patients(user) -> list[ListedPatient]:
+    """Every patient of the caller's clinics as a :class:`ListedPatient`, rebuilt only when their data changed.
+
+    The counts, the glances and the attention reasons of 1,000 patients take tens of milliseconds
+    to read; a list request then only filters, sorts and pages them.
+    """
+    ids = clinic_ids(user)
+    key = f"patient-list:{datetime.date.today()}:" + inputs_key(ids)  # weeks since surgery move with the day
+    return cache.get_or_set(key, lambda: _patient_rows(user, ids), timeout=24 * 3600)
+
+
+def _patient_rows(user, ids: list[int]) -> list[ListedPatient]:
+    patients = Patient.objects.for_user(user).annotate(
+        last_session=Max("sessions__date"),
+        pending=Count("sessions__trials", filter=Q(sessions__trials__status__in=[Trial.QUEUED, Trial.RUNNING])),
+        failed=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.FAILED)),
+        done=Count("sessions__trials", filter=Q(sessions__trials__status=Trial.DONE)),
+    )
+    patients = list(patients)
+    peak = clinic_default_peak(ids)
+    glances = patient_glances(patients, peak_column=MDC_COLUMNS[PEAK_METRICS[peak]][0])
+    threshold = _threshold(user)
+    rows = []
+    for p in patients:
+        glance = glances.get(p.pk, Glance())
+        rows.append(
+            ListedPatient(
+                pk=p.pk,
+                code=p.code,
+                group=p.group,
+                group_display=p.get_group_display(),
+                involved_leg=p.involved_leg,
+                weeks_since_surgery=weeks_since(p.surgery_date),
+                last_session=p.last_session,
+                pending=p.pending,
+                failed=p.failed,
+                done=p.done,
+                glance=glance,
+                attention=attention(glance, threshold, p.failed),
+                cells=glance_cells(glance, threshold),
+            )
+        )
+    return rows
 
 
 #: Rows per page of the patient list (sorted over all patients first).
@@ -103,21 +146,6 @@ _SORTS = {
     "last_session": lambda p: (p.last_session is None, p.last_session or datetime.date.min),
     "failed": lambda p: -p.failed,
 }
-
-
-def _cached_glances(user, patients: list[Patient]) -> dict[int, Glance]:
-    """:func:`patient_glances` of the caller's clinics, recomputed only when a trial, session or patient changes."""
-    ids = clinic_ids(user)
-    key = "patient-glances:" + inputs_key(ids)
-    glances = cache.get(key)
-    if glances is None:
-        peak = clinic_default_peak(ids)
-        column = MDC_COLUMNS[PEAK_METRICS[peak]][0]
-        glances = patient_glances(
-            Patient.objects.for_user(user).only("pk", "group", "involved_leg"), peak_column=column
-        )
-        cache.set(key, glances, timeout=24 * 3600)
-    return glances
 
 
 def _threshold(user) -> float:
@@ -271,7 +299,11 @@ def patient_detail(request, pk: int):
     patient = get_object_or_404(Patient.objects.for_user(request.user).select_related("clinic"), pk=pk)
     load, leg, peak = _selection(request, patient)
     AuditEvent.record(request.user, patient, AuditEvent.VIEW, "patient page")
-    context = {"patient": patient, **patient_page(patient, load=load, leg=leg, peak=peak)}
+    # Built once per selection and per state of the clinic's data: the figures, criteria and MDC95
+    # take a few hundred milliseconds, and twenty colleagues may open the same pages.
+    key = f"patient-page:{patient.pk}:{load:g}:{leg}:{peak}:" + inputs_key([patient.clinic_id])
+    shown = cache.get_or_set(key, lambda: patient_page(patient, load=load, leg=leg, peak=peak), timeout=3600)
+    context = {"patient": patient, **shown}
     return render(request, "sessions/patient_detail.html", context)
 
 

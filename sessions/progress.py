@@ -9,8 +9,10 @@ cohort command and these pages compute each figure with the same code.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
+from django.conf import settings
 from django.core.cache import cache
 from django.db.models import Count, Max
 
@@ -138,13 +140,42 @@ def weeks_since_surgery(patient: Patient, sessions) -> dict[int, int]:
     return {s.week: (s.date - patient.surgery_date).days // 7 for s in sessions}
 
 
+def cached_patient_progress(
+    patient: Patient, *, load: float = 0.5, leg: str | None = None, peak: str = "window"
+) -> dict[str, Any]:
+    """:func:`patient_progress`, recomputed only when the patient's clinic's data changed (:func:`inputs_key`)."""
+    key = f"patient-progress:{patient.pk}:{load:g}:{leg}:{peak}:" + inputs_key([patient.clinic_id])
+    return cache.get_or_set(key, lambda: patient_progress(patient, load=load, leg=leg, peak=peak), timeout=3600)
+
+
 def _state(queryset) -> str:
     state = queryset.aggregate(n=Count("pk"), last=Max("modified"))
     return f"{state['n']}@{state['last'].isoformat() if state['last'] else 'none'}"
 
 
 def inputs_key(clinic_ids: list[int]) -> str:
-    """A cache key that changes whenever a trial, session or patient of these clinics does."""
+    """A cache key that changes whenever a trial, session or patient of these clinics does.
+
+    Reading it costs three aggregates over the clinics' rows (about 40 ms for 48,000 trials on
+    PostgreSQL), so a process keeps it for ``ACLPRESS_INPUTS_KEY_TTL_S`` seconds: a page may show
+    data that many seconds old, as if it had been asked for that much earlier.
+    """
+    ttl = settings.ACLPRESS_INPUTS_KEY_TTL_S
+    if ttl <= 0:
+        return _inputs_key(clinic_ids)
+    ids = ",".join(map(str, sorted(clinic_ids)))
+    now = time.monotonic()
+    held = _HELD_KEYS.get(ids)
+    if held is None or now - held[0] >= ttl:
+        held = _HELD_KEYS[ids] = (now, _inputs_key(clinic_ids))
+    return held[1]
+
+
+#: Per process, each clinic set's inputs key and when it was read (:func:`inputs_key`).
+_HELD_KEYS: dict[str, tuple[float, str]] = {}
+
+
+def _inputs_key(clinic_ids: list[int]) -> str:
     inputs = (
         Trial.objects.filter(session__patient__clinic__in=clinic_ids),
         Session.objects.filter(patient__clinic__in=clinic_ids),

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets
 import shlex
 import socket
@@ -193,8 +194,9 @@ def _log_in_and_load_a_page(stack: Stack) -> Client:
     )
     assert home.status_code == 200
     assert home.url.rstrip("/") == stack.url, home.url
-    plotly = browser.get(stack.url + "/static/plotly/plotly.min.js", timeout=30)
-    assert plotly.status_code == 200
+    script = re.search(r'src="(/static/plotly-[^"]+/plotly\.min\.js)"', home.text).group(1)  # the page's own
+    plotly = browser.get(stack.url + script, timeout=30)
+    assert plotly.status_code == 200 and "immutable" in plotly.headers["Cache-Control"]
     assert len(plotly.content) > 1_000_000
     token = requests.post(stack.url + "/api/v1/auth/token/", data=credentials, timeout=30).json()["token"]
     return Client(stack.url, token)

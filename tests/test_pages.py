@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 
 import numpy as np
+import plotly
 import pytest
 from django.test import Client
 
@@ -57,7 +58,7 @@ def test_the_patient_page_shows_the_charts_and_the_formula(clinic_world, done_tr
     for chart in ("chart-reps", "chart-force", "chart-symmetry"):
         assert f'data-chart="{chart}"' in page
     assert "100 x min(reps right, reps left) / max(reps right, reps left)" in page
-    assert "/static/plotly/plotly.min.js" in page  # served by the project, no CDN
+    assert f"/static/plotly-{plotly.__version__}/plotly.min.js" in page  # served by the project, no CDN
 
 
 def test_the_trial_page_shows_results_and_repetitions(clinic_world, done_trial) -> None:

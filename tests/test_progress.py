@@ -124,7 +124,11 @@ def test_progress_takes_the_same_few_queries_for_any_number_of_weeks(
         _trial(patient, week, "left", 0.5, (10, 10), (900.0, 900.0))
         _trial(patient, week, "right", 0.5, (12, 12), (950.0, 950.0))
     owner = clinic_world["client"](clinic_world["owner"])
-    with django_assert_num_queries(4):  # the caller's clinics, the patient, the trials' summaries, the audit row
+    # Cold: the caller's clinics, the patient, the cache key (trials', sessions' and patients' count and
+    # latest change: the tests read it every time), the trials' summaries, the audit row.
+    with django_assert_num_queries(7):
+        assert len(owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]) == weeks
+    with django_assert_num_queries(6):  # warm: the document comes from the cache
         assert len(owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]) == weeks
 
 
@@ -230,8 +234,7 @@ def test_the_patient_list_puts_who_needs_attention_first(clinic_world, client) -
     page = client.get("/").content.decode()
     assert page.index(">Z01<") < page.index(">A01<")  # the default sort: attention first, then the code
     assert "short of 90 % and not rising" in page
-    failed = Trial.objects.filter(session__patient=rising).first()
-    Trial.objects.filter(pk=failed.pk).update(status=Trial.FAILED)
+    Trial.objects.filter(session__patient=rising).first().fail("the calibration did not match the videos")
     page = client.get("/").content.decode()
     assert "1 trial failed" in page and page.index(">A01<") < page.index(">Z01<")  # both need it: by code
 

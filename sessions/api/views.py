@@ -24,7 +24,7 @@ from sessions.c3d import trial_c3d
 from sessions.dispatch import enqueue
 from sessions.exports import attachment
 from sessions.models import Session, Trial, UploadKey
-from sessions.progress import PEAKS, cached_cohort_summary, parse_load, parse_peak, patient_progress
+from sessions.progress import PEAKS, cached_cohort_summary, cached_patient_progress, parse_load, parse_peak
 
 PEAK_HELP = (
     "which peak force fills peak_force_n: window (the paper's, the largest force of the set) or repeatable "
@@ -63,7 +63,7 @@ class PatientProgressViewSet(ClinicScopedViewSet):
         except ValueError as exc:
             raise ValidationError({"peak": str(exc)}) from None
         # The contract's peak_force_n is the paper's peak: a client that does not ask keeps it.
-        document = patient_progress(patient, load=load, leg=leg, peak=peak or "window")
+        document = cached_patient_progress(patient, load=load, leg=leg, peak=peak or "window")
         csv_export = request.accepted_renderer.format == "csv"
         self.audit(patient, AuditEvent.EXPORT if csv_export else AuditEvent.VIEW, "progress")
         return Response(progress_rows(document) if csv_export else document)
