@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements-dev.txt | sha256sum | cut -c1-12)
 
-.PHONY: demo test lint bench bench-faults bench-pose compose-test fhir-validator clean models footage mediapipe-venv chromium
+.PHONY: demo test lint bench bench-faults bench-pose compose-test fhir-validator clean models footage mediapipe-venv chromium screenshots
 
 # BlazePose ONNX models, built from the mediapipe wheel in a throwaway venv (scripts/build_models.py).
 # Built once per (script, pinned converters) and kept in CACHE_DIR, so fresh clones reuse them.
@@ -93,6 +93,11 @@ compose-test: $(STAMP) footage
 
 demo: $(STAMP) models
 	scripts/demo.sh
+
+# The screenshots in docs/pages.md: the demo loaded and processed, then its pages shot in Chromium.
+screenshots: $(STAMP) models chromium
+	DEMO_SERVE=0 ACLPRESS_VAR_DIR=$(CURDIR)/var/demo scripts/demo.sh
+	DEBUG=1 ACLPRESS_VAR_DIR=$(CURDIR)/var/demo $(BIN)/python scripts/screenshots.py
 
 bench: $(STAMP)
 	$(BIN)/python -m estimation bench

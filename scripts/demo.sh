@@ -27,6 +27,8 @@ $BIN/python manage.py wait_for_trials --timeout 600
 $BIN/python manage.py fit_machines "Demo clinic" "$USER_NAME"
 $BIN/python manage.py wait_for_trials --timeout 600
 
+# DEMO_SERVE=0: load and process only (make screenshots uses the processed demo).
+[ "${DEMO_SERVE:-1}" = 1 ] || exit 0
 echo
 echo "AclPress demo: http://127.0.0.1:8000   login: $USER_NAME / $PASSWORD"
 echo "API: http://127.0.0.1:8000/api/v1/   docs: http://127.0.0.1:8000/api/docs/   admin: http://127.0.0.1:8000/admin/"

@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-import plotly.graph_objects as go
-from plotly.utils import PlotlyJSONEncoder
 
 from estimation import lsi_mdc95, trend_text
 
+from .figures import Figure, to_json, trace
+
+__all__ = ["Figure", "to_json"]
+
 COLOURS = {"estimated": "#c0392b", "measured": "#7f8c8d"}
-
-
-def to_json(figure: go.Figure) -> str:
-    """The figure as JSON safe to embed in a ``<script type="application/json">`` element."""
-    return json.dumps(figure.to_plotly_json(), cls=PlotlyJSONEncoder).replace("</", "<\\/")
 
 
 def newtons(value: float | None) -> str:
@@ -23,24 +18,24 @@ def newtons(value: float | None) -> str:
     return "-" if value is None else f"{value:,.0f} N"
 
 
-def _layout(figure: go.Figure, title: str, y_title: str, x_title: str = "programme week") -> go.Figure:
-    figure.update_layout(
-        title=title,
-        xaxis_title=x_title,
-        yaxis_title=y_title,
-        margin={"l": 50, "r": 10, "t": 40, "b": 40},
-        height=320,
-        legend={"orientation": "h", "y": -0.25},
-    )
+def _layout(figure: Figure, title: str, y_title: str, x_title: str = "programme week") -> Figure:
+    figure.layout |= {
+        "title": {"text": title},
+        "xaxis": {"title": {"text": x_title}},
+        "yaxis": {"title": {"text": y_title}},
+        "margin": {"l": 50, "r": 10, "t": 40, "b": 40},
+        "height": 320,
+        "legend": {"orientation": "h", "y": -0.25},
+    }
     return figure
 
 
-def _interval_bars(marker: go.Scatter, intervals: list, values: list) -> None:
+def _interval_bars(marker: dict, intervals: list, values: list) -> None:
     """Error bars of each week's 95 % interval (the estimated peak, where the machine is calibrated)."""
     pairs = list(zip(intervals, values, strict=True))
     if not any(i for i, _ in pairs):
         return
-    marker.error_y = {
+    marker["error_y"] = {
         "type": "data",
         "symmetric": False,
         "array": [i[1] - v if i and v is not None else None for i, v in pairs],
@@ -53,7 +48,7 @@ def _interval_bars(marker: go.Scatter, intervals: list, values: list) -> None:
 RAW_BLOCKS = {"reps_normalized": "reps", "peak_force_normalized": "peak_force_n"}
 
 
-def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc95: float, x_of: dict) -> None:
+def _detectable_change_band(figure: Figure, weeks: list[dict], key: str, mdc95: float, x_of: dict) -> None:
     """Shade first week's estimate +- MDC95 (a change inside is noise) and ring the weeks beyond it.
 
     The MDC95 is in the metric's own unit; the chart's scale is the patient's best week, so the
@@ -68,17 +63,12 @@ def _detectable_change_band(figure: go.Figure, weeks: list[dict], key: str, mdc9
     centre, half = first[key]["estimated"], mdc95 / best
     size = newtons(mdc95) if raw_key == "peak_force_n" else f"{mdc95:.1f} repetitions"
     figure.add_hrect(
-        y0=centre - half,
-        y1=centre + half,
-        fillcolor=COLOURS["estimated"],
-        opacity=0.1,
-        line_width=0,
-        annotation_text=f"first week +- MDC95 ({size}): noise",
-        annotation_position="top left",
+        centre - half, centre + half, colour=COLOURS["estimated"], text=f"first week ± MDC95 ({size}): noise"
     )
     beyond = [w for w in known[1:] if abs(w[raw_key]["estimated"] - first[raw_key]["estimated"]) > mdc95]
     figure.add_trace(
-        go.Scatter(
+        trace(
+            "scatter",
             x=[x_of[w["week"]] for w in beyond],
             y=[w[key]["estimated"] for w in beyond],
             mode="markers",
@@ -96,19 +86,19 @@ def progress_figure(
     *,
     mdc95: float | None = None,
     since_surgery: dict[int, int] | None = None,
-) -> go.Figure:
+) -> Figure:
     """Normalised weekly values, estimated and measured, with their least-squares lines and r^2 in the legend.
 
     With the clinic's ``mdc95`` for the metric (its own unit), the estimate's changes from the first
     week that stay within it are drawn as a band of noise and larger ones are ringed. With
     ``since_surgery`` (programme week: weeks since surgery) the x axis is in weeks since surgery.
     """
-    figure = go.Figure()
+    figure = Figure()
     x, x_title = _weeks_axis([w["week"] for w in weeks], since_surgery)
     x_of = dict(zip((w["week"] for w in weeks), x, strict=True))
     for side in ("estimated", "measured"):
         y = [w[key][side] for w in weeks]
-        marker = go.Scatter(x=x, y=y, mode="markers", name=side, marker={"color": COLOURS[side], "size": 9})
+        marker = trace("scatter", x=x, y=y, mode="markers", name=side, marker={"color": COLOURS[side], "size": 9})
         if side == "estimated":
             _interval_bars(marker, [w[key].get("interval") for w in weeks], y)
         figure.add_trace(marker)
@@ -116,7 +106,8 @@ def progress_figure(
         if line and weeks and line["slope_per_week"] is not None:  # one week has no trend
             ends = (weeks[0]["week"], weeks[-1]["week"])
             figure.add_trace(
-                go.Scatter(
+                trace(
+                    "scatter",
                     x=[x_of[w] for w in ends],
                     y=[line["intercept"] + line["slope_per_week"] * w for w in ends],
                     mode="lines",
@@ -136,10 +127,11 @@ def _weeks_axis(weeks: list[int], since_surgery: dict[int, int] | None) -> tuple
     return list(weeks), "programme week"
 
 
-def _threshold_line(figure: go.Figure, x: list[int], threshold: float) -> None:
+def _threshold_line(figure: Figure, x: list[int], threshold: float) -> None:
     if x:
         figure.add_trace(
-            go.Scatter(
+            trace(
+                "scatter",
                 x=[min(x), max(x)],
                 y=[threshold, threshold],
                 mode="lines",
@@ -149,13 +141,14 @@ def _threshold_line(figure: go.Figure, x: list[int], threshold: float) -> None:
         )
 
 
-def symmetry_figure(weeks: list[dict], threshold: float, *, since_surgery: dict[int, int] | None = None) -> go.Figure:
+def symmetry_figure(weeks: list[dict], threshold: float, *, since_surgery: dict[int, int] | None = None) -> Figure:
     """The paper's percent symmetry of repetitions (eq. 4, min / max of the legs), estimated and measured."""
-    figure = go.Figure()
+    figure = Figure()
     x, x_title = _weeks_axis([w["week"] for w in weeks], since_surgery)
     for side in ("estimated", "measured"):
         figure.add_trace(
-            go.Scatter(
+            trace(
+                "scatter",
                 x=x,
                 y=[w["symmetry_pct"][side] for w in weeks],
                 mode="lines+markers",
@@ -174,7 +167,7 @@ def lsi_figure(
     *,
     mdc95_share: float | None = None,
     since_surgery: dict[int, int] | None = None,
-) -> go.Figure:
+) -> Figure:
     """A metric's limb symmetry index per week, estimated, against the clinic's threshold.
 
     ``rows`` are :func:`sessions.criteria.patient_lsi` entries (each week's LSI and, where both
@@ -182,29 +175,28 @@ def lsi_figure(
     MDC95 as a share of its value, the first week's LSI +- its MDC95
     (:func:`estimation.lsi_mdc95`) is shaded as noise and the weeks beyond it are ringed.
     """
-    figure = go.Figure()
+    figure = Figure()
     x, x_title = _weeks_axis([r["week"] for r in rows], since_surgery)
     y = [r["lsi_pct"] for r in rows]
-    marker = go.Scatter(
-        x=x, y=y, mode="lines+markers", name="LSI, estimated", marker={"color": COLOURS["estimated"], "size": 9}
+    marker = trace(
+        "scatter",
+        x=x,
+        y=y,
+        mode="lines+markers",
+        name="LSI, estimated",
+        marker={"color": COLOURS["estimated"], "size": 9},
     )
     _interval_bars(marker, [r["interval"] for r in rows], y)
     figure.add_trace(marker)
     _threshold_line(figure, x, threshold)
     if mdc95_share is not None and rows:
         half = lsi_mdc95(y[0], mdc95_share)
-        figure.add_hrect(
-            y0=y[0] - half,
-            y1=y[0] + half,
-            fillcolor=COLOURS["estimated"],
-            opacity=0.1,
-            line_width=0,
-            annotation_text=f"first week +- MDC95 ({half:.0f} points): noise",
-            annotation_position="top left",
-        )
+        text = f"first week ± MDC95 ({half:.0f} points): noise"
+        figure.add_hrect(y[0] - half, y[0] + half, colour=COLOURS["estimated"], text=text)
         beyond = [(xv, yv) for xv, yv in zip(x[1:], y[1:], strict=True) if abs(yv - y[0]) > half]
         figure.add_trace(
-            go.Scatter(
+            trace(
+                "scatter",
                 x=[b[0] for b in beyond],
                 y=[b[1] for b in beyond],
                 mode="markers",
@@ -215,23 +207,33 @@ def lsi_figure(
     return _layout(figure, title, "involved / uninvolved x 100 (%)", x_title)
 
 
-def series_figure(block: dict, estimated: str, measured: str, title: str, unit: str) -> go.Figure:
-    figure = go.Figure()
+def series_figure(block: dict, estimated: str, measured: str, title: str, unit: str) -> Figure:
+    figure = Figure()
     figure.add_trace(
-        go.Scatter(
-            x=block["time_s"], y=block[estimated], mode="lines", name="estimated", line={"color": COLOURS["estimated"]}
+        trace(
+            "scatter",
+            x=block["time_s"],
+            y=block[estimated],
+            mode="lines",
+            name="estimated",
+            line={"color": COLOURS["estimated"]},
         )
     )
     if block.get(measured):
         figure.add_trace(
-            go.Scatter(
-                x=block["time_s"], y=block[measured], mode="lines", name="measured", line={"color": COLOURS["measured"]}
+            trace(
+                "scatter",
+                x=block["time_s"],
+                y=block[measured],
+                mode="lines",
+                name="measured",
+                line={"color": COLOURS["measured"]},
             )
         )
     return _layout(figure, title, unit, "time (s)")
 
 
-def cohort_figure(trends: dict, key: str, title: str) -> go.Figure:
+def cohort_figure(trends: dict, key: str, title: str) -> Figure:
     weeks: dict[int, dict] = {}
     for side in ("estimated", "measured"):
         block = trends.get(key, {}).get(side) or {"weeks": [], "mean": []}
@@ -240,12 +242,13 @@ def cohort_figure(trends: dict, key: str, title: str) -> go.Figure:
     return progress_figure(sorted(weeks.values(), key=lambda w: w["week"]), trends, key, title)
 
 
-def geometry_figure(geometry: dict) -> go.Figure:
+def geometry_figure(geometry: dict) -> Figure:
     """The hip's 3-D cloud (camera frame) with the fitted rail line (default) or the PCA plane (paper)."""
     points = np.asarray(geometry["points_m"], dtype=float).reshape(-1, 3)
-    figure = go.Figure()
+    figure = Figure()
     figure.add_trace(
-        go.Scatter3d(
+        trace(
+            "scatter3d",
             x=points[:, 0],
             y=points[:, 1],
             z=points[:, 2],
@@ -259,7 +262,8 @@ def geometry_figure(geometry: dict) -> go.Figure:
         span = np.ptp((points - origin) @ direction) if len(points) else 0.5
         ends = np.array([origin - 0.6 * span * direction, origin + 0.6 * span * direction])
         figure.add_trace(
-            go.Scatter3d(
+            trace(
+                "scatter3d",
                 x=ends[:, 0],
                 y=ends[:, 1],
                 z=ends[:, 2],
@@ -275,7 +279,8 @@ def geometry_figure(geometry: dict) -> go.Figure:
         v = np.cross(normal, u)
         corners = np.array([centre + 0.4 * (a * u + b * v) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
         figure.add_trace(
-            go.Mesh3d(
+            trace(
+                "mesh3d",
                 x=corners[:, 0],
                 y=corners[:, 1],
                 z=corners[:, 2],
@@ -288,11 +293,12 @@ def geometry_figure(geometry: dict) -> go.Figure:
             )
         )
     ranges, hidden = _framed(points)
-    scene = {"aspectmode": "data", "xaxis_title": "X (m)", "yaxis_title": "Y (m)", "zaxis_title": "Z (m)"}
-    for axis, span in zip(("xaxis", "yaxis", "zaxis"), ranges, strict=True):
-        scene[axis] = {"title": scene.pop(f"{axis}_title"), "range": span}
+    scene: dict = {"aspectmode": "data"}
+    for axis, name, span in zip(("xaxis", "yaxis", "zaxis"), ("X (m)", "Y (m)", "Z (m)"), ranges, strict=True):
+        scene[axis] = {"title": {"text": name}, "range": span}
     title = "Hip point cloud" + (f" ({hidden} far outliers outside the frame)" if hidden else "")
-    figure.update_layout(title=title, height=420, margin={"l": 0, "r": 0, "t": 40, "b": 0}, scene=scene)
+    figure.layout |= {"title": {"text": title}, "height": 420, "margin": {"l": 0, "r": 0, "t": 40, "b": 0}}
+    figure.layout["scene"] = scene
     return figure
 
 
@@ -315,9 +321,9 @@ def _framed(points: np.ndarray) -> tuple[list[list[float]], int]:
     return ranges, int(np.sum(~inside))
 
 
-def fit_figure(fit) -> go.Figure:
+def fit_figure(fit) -> Figure:
     """A machine fit's held-out trials: estimated against measured peak force, entered and fitted parameters."""
-    figure = go.Figure()
+    figure = Figure()
     rows = [r for r in fit.held_out if r["peak_measured_n"] is not None]
     for key, name, colour in (
         ("peak_entered_n", "entered", COLOURS["measured"]),
@@ -325,7 +331,8 @@ def fit_figure(fit) -> go.Figure:
     ):
         shown = [r for r in rows if r[key] is not None]
         figure.add_trace(
-            go.Scatter(
+            trace(
+                "scatter",
                 x=[r["peak_measured_n"] for r in shown],
                 y=[r[key] for r in shown],
                 mode="markers",
@@ -337,7 +344,9 @@ def fit_figure(fit) -> go.Figure:
     if rows:
         span = [min(r["peak_measured_n"] for r in rows), max(r["peak_measured_n"] for r in rows)]
         figure.add_trace(
-            go.Scatter(x=span, y=span, mode="lines", name="estimate = plate", line={"dash": "dot", "color": "#333"})
+            trace(
+                "scatter", x=span, y=span, mode="lines", name="estimate = plate", line={"dash": "dot", "color": "#333"}
+            )
         )
     title = f"Fit v{fit.version}: peak force of each held-out trial"
     return _layout(figure, title, "estimated peak force (N)", "force plate's peak force (N)")

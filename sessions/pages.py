@@ -30,6 +30,7 @@ from .models import Trial
 from .progress import (
     DEFAULT_LOAD,
     PEAK_LABELS,
+    PEAK_SHORT,
     PEAKS,
     cached_cohort_summary,
     inputs_key,
@@ -231,7 +232,7 @@ def _charts(progress: dict, lsi: dict | None, changes: dict, peak: str, threshol
             weeks,
             trend,
             "peak_force_normalized",
-            f"{PEAK_LABELS[peak]}, normalised",
+            f"{PEAK_SHORT[peak]}, normalised",
             mdc95=_mdc(peak_change),
             since_surgery=since,
         ),
@@ -243,7 +244,7 @@ def _charts(progress: dict, lsi: dict | None, changes: dict, peak: str, threshol
         charts["chart-lsi-force"] = lsi_figure(
             lsi["peak_force_n"],
             threshold,
-            f"LSI, {PEAK_LABELS[peak].lower()}",
+            f"LSI, {PEAK_SHORT[peak].lower()}",
             mdc95_share=_share(peak_change),
             since_surgery=since,
         )

@@ -55,6 +55,8 @@ PEAKS = {
 }
 
 
+#: Each peak's short name, for chart titles.
+PEAK_SHORT = {"window": "Peak force (the paper's)", "repeatable": "Repeatable peak force"}
 #: Each peak's name on the pages, charts and report.
 PEAK_LABELS = {
     "window": "Peak force (the paper's: largest in the set)",

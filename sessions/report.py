@@ -25,7 +25,7 @@ from patients.models import Patient
 from .charts import RAW_BLOCKS, newtons
 from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria, patient_lsi
 from .glance import weeks_since
-from .progress import DEFAULT_LOAD, PEAK_LABELS, patient_progress, weeks_since_surgery
+from .progress import DEFAULT_LOAD, PEAK_LABELS, PEAK_SHORT, patient_progress, weeks_since_surgery
 from .report_charts import ESTIMATED, MEASURED, THRESHOLD, Band, Series, chart
 
 #: What each peak force is, as the report names the one it charts (sessions.progress.PEAKS).
@@ -111,7 +111,7 @@ def _normalised_band(weeks: list[dict], key: str, mdc95: float | None) -> Band |
     half = mdc95 / (known[0][raw]["estimated"] / known[0][key]["estimated"])
     centre = known[0][key]["estimated"]
     unit = newtons(mdc95) if raw == "peak_force_n" else f"{mdc95:.1f} repetitions"
-    return Band(centre - half, centre + half, f"first week +- MDC95 ({unit}): a change inside is noise")
+    return Band(centre - half, centre + half, f"first week ± MDC95 ({unit}): a change inside is noise")
 
 
 def _lsi_chart(rows: list[dict], threshold: float, title: str, share: float | None, since: dict) -> Drawing:
@@ -143,7 +143,7 @@ def _lsi_chart(rows: list[dict], threshold: float, title: str, share: float | No
         band = Band(
             points[0][1] - half,
             points[0][1] + half,
-            f"first week +- MDC95 ({half:.0f} points): a change inside is noise",
+            f"first week ± MDC95 ({half:.0f} points): a change inside is noise",
         )
     return chart(title, series, x_title=x_title, y_title="involved / uninvolved x 100 (%)", band=band)
 
@@ -248,13 +248,13 @@ def progress_report(patient: Patient) -> bytes:
         story.append(_lsi_chart(lsi["reps"], threshold, "LSI, repetitions", _share(changes["reps"]), since))
         story.append(
             _lsi_chart(
-                lsi["peak_force_n"], threshold, f"LSI, {PEAK_LABELS[peak].lower()}", _share(changes[metric]), since
+                lsi["peak_force_n"], threshold, f"LSI, {PEAK_SHORT[peak].lower()}", _share(changes[metric]), since
             )
         )
     story.append(Paragraph("Progress", styles["Heading2"]))
     for key, title, metric in (
         ("reps_normalized", "Repetitions, normalised", "reps"),
-        ("peak_force_normalized", f"{PEAK_LABELS[peak]}, normalised", PEAK_METRICS[peak]),
+        ("peak_force_normalized", f"{PEAK_SHORT[peak]}, normalised", PEAK_METRICS[peak]),
     ):
         mdc = changes[metric].mdc95 if changes[metric] else None
         story.append(_progress_chart(progress["weeks"], progress["trend"], key, title, mdc, since))

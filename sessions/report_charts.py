@@ -70,7 +70,7 @@ def _tick_text(value: float) -> str:
 def chart(title: str, series: list[Series], *, x_title: str, y_title: str, band: Band | None = None) -> Drawing:
     """A chart of ``series`` (and ``band``, under them) with axes scaled to the data and a colour key."""
     drawing = Drawing(WIDTH * mm, HEIGHT * mm)
-    drawing.add(String(PLOT_X * mm, (HEIGHT - 6) * mm, title, fontSize=10))
+    drawing.add(String(PLOT_X * mm, (HEIGHT - 4) * mm, title, fontSize=10))
     series = [s for s in series if s.points]
     if not series:
         drawing.add(String(PLOT_X * mm, PLOT_Y * mm, "no processed sessions yet", fontSize=9))
@@ -103,7 +103,7 @@ def _axes(drawing: Drawing, at, bounds: tuple[float, float, float, float], x_tit
         x, y = at(tick, y0)
         drawing.add(String(x, y - 4 * mm, f"{tick:.0f}", fontSize=7, textAnchor="middle"))
     drawing.add(String((PLOT_X + PLOT_W / 2) * mm, (PLOT_Y - 9) * mm, x_title, fontSize=8, textAnchor="middle"))
-    drawing.add(String(PLOT_X * mm, (PLOT_Y + PLOT_H + 2) * mm, y_title, fontSize=7, fillColor=colors.grey))
+    drawing.add(String(PLOT_X * mm, (PLOT_Y + PLOT_H + 1.5) * mm, y_title, fontSize=7, fillColor=colors.grey))
 
 
 def _draw(drawing: Drawing, s: Series, at) -> None:

@@ -45,11 +45,11 @@ def _week(week: int, reps: float, best: float) -> dict:
 def test_the_chart_draws_changes_within_the_mdc_as_noise_and_rings_the_others() -> None:
     weeks = [_week(1, 10, 20), _week(2, 11, 20), _week(3, 14, 20), _week(4, 20, 20)]
     figure = progress_figure(weeks, {}, "reps_normalized", "Repetitions", mdc95=2.0)
-    band = figure.layout.shapes[0]
-    assert (band.y0, band.y1) == pytest.approx((0.5 - 0.1, 0.5 + 0.1))  # week 1's 10 of 20 +- 2 of 20
-    ringed = next(t for t in figure.data if t.name == "change beyond the MDC95")
-    assert list(ringed.x) == [3, 4]  # +1 is noise; +4 and +10 are beyond 2
-    assert not progress_figure(weeks, {}, "reps_normalized", "Repetitions").layout.shapes
+    band = figure.layout["shapes"][0]
+    assert (band["y0"], band["y1"]) == pytest.approx((0.5 - 0.1, 0.5 + 0.1))  # week 1's 10 of 20 +- 2 of 20
+    ringed = next(t for t in figure.data if t["name"] == "change beyond the MDC95")
+    assert ringed["x"] == [3, 4]  # +1 is noise; +4 and +10 are beyond 2
+    assert "shapes" not in progress_figure(weeks, {}, "reps_normalized", "Repetitions").layout
 
 
 def test_it_says_since_when_a_threshold_is_met_or_not() -> None:
@@ -96,12 +96,12 @@ def test_the_lsi_chart_draws_the_threshold_the_band_and_weeks_since_surgery() ->
         {"week": 3, "lsi_pct": 92.0, "interval": None},
     ]
     figure = lsi_figure(rows, 90.0, "LSI", mdc95_share=0.1, since_surgery={1: 10, 2: 11, 3: 12})
-    band = figure.layout.shapes[0]
+    band = figure.layout["shapes"][0]
     half = math.sqrt(2.0) * 0.1 * 70.0  # 9.9 points
-    assert (band.y0, band.y1) == pytest.approx((70.0 - half, 70.0 + half), rel=1e-12)
-    threshold = next(t for t in figure.data if t.name == "clinic's threshold 90 %")
-    assert list(threshold.y) == [90.0, 90.0] and list(threshold.x) == [10, 12]
-    assert list(next(t for t in figure.data if t.name == "change beyond the MDC95").x) == [12]
-    assert figure.layout.xaxis.title.text == "weeks since surgery"
+    assert (band["y0"], band["y1"]) == pytest.approx((70.0 - half, 70.0 + half), rel=1e-12)
+    threshold = next(t for t in figure.data if t["name"] == "clinic's threshold 90 %")
+    assert threshold["y"] == [90.0, 90.0] and threshold["x"] == [10, 12]
+    assert next(t for t in figure.data if t["name"] == "change beyond the MDC95")["x"] == [12]
+    assert figure.layout["xaxis"]["title"]["text"] == "weeks since surgery"
     unknown = lsi_figure(rows, 90.0, "LSI", since_surgery={1: 10})  # a week without a dated session
-    assert unknown.layout.xaxis.title.text == "programme week" and not unknown.layout.shapes
+    assert unknown.layout["xaxis"]["title"]["text"] == "programme week" and "shapes" not in unknown.layout

@@ -16,7 +16,7 @@ from pypdf import PdfReader
 
 from patients.models import AuditEvent, Patient
 from sessions.criteria import clinic_default_peak
-from sessions.progress import PEAK_LABELS
+from sessions.progress import PEAK_SHORT
 from sessions.report import PEAK_NAMES
 
 
@@ -221,7 +221,7 @@ def test_it_makes_a_vector_pdf_report_with_the_criteria_and_sessions(clinic_worl
         assert expected in text, expected
     # The table and charts show the peak the report charts: the clinic's default.
     peak = clinic_default_peak([patient.clinic_id])
-    assert "Repetitions, normalised" in text and f"{PEAK_LABELS[peak]}, normalised" in text
+    assert "Repetitions, normalised" in text and f"{PEAK_SHORT[peak]}, normalised" in text
     assert "LSI, repetitions" in text and "clinic's threshold 90 %" in text  # the criterion charted, its key
     assert f"Peak force charted and tabled: {PEAK_NAMES[peak]}" in " ".join(text.split())
     prefix = "peak_force" if peak == "window" else "repeatable_peak"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -11,7 +12,7 @@ from django.test import Client
 
 from patients.models import Machine
 from sessions.bundles import import_path
-from sessions.charts import geometry_figure
+from sessions.charts import geometry_figure, to_json
 from sessions.models import Trial
 from sessions.tasks import process_trial
 from sessions.views import repetition_rows
@@ -304,12 +305,19 @@ def test_the_hip_cloud_is_framed_to_the_data_not_to_a_far_outlier() -> None:
     figure = geometry_figure(
         {"points_m": points.tolist(), "line": {"origin_m": [0.1, 0.4, 2.0], "direction": [0.89, 0.45, 0.0]}}
     )
-    scene = figure.layout.scene
-    for axis, column in ((scene.xaxis, 0), (scene.yaxis, 1), (scene.zaxis, 2)):
-        low, high = axis.range
+    scene = figure.layout["scene"]
+    for axis, column in (("xaxis", 0), ("yaxis", 1), ("zaxis", 2)):
+        low, high = scene[axis]["range"]
         assert low <= cloud[:, column].min() and cloud[:, column].max() <= high  # the whole cloud is in frame
         assert high - low < 1.0  # and framed to it: the cloud spans 0.3 m at most
-    assert "1 far outliers" in figure.layout.title.text
+    assert "1 far outliers" in figure.layout["title"]["text"]
+
+
+def test_a_figure_with_a_gap_in_its_cloud_is_json_with_nulls() -> None:
+    """plotly.js reads JSON: a point that was not triangulated is ``null`` (a gap), never a bare NaN."""
+    figure = geometry_figure({"points_m": [[0.1, 0.2, 2.0], [None, None, None], [0.2, 0.3, 2.1]]})
+    points = json.loads(to_json(figure))["data"][0]
+    assert points["x"] == [0.1, None, 0.2] and points["z"] == [2.0, None, 2.1]
 
 
 def test_the_trial_page_says_where_the_track_has_no_frames(clinic_world, done_trial) -> None:

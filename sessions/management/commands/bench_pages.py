@@ -93,4 +93,9 @@ class Command(BaseCommand):
         for trial, run in zip(trials, runs, strict=True):
             trial.current_run = run
         Trial.objects.bulk_update(trials, ["current_run"], batch_size=2000)
+        if connection.vendor == "postgresql":
+            # Fresh statistics, as autovacuum keeps them on a clinic's database: without them the planner
+            # takes 48,000 new rows for 40 and scans the trials for every patient page.
+            with connection.cursor() as cursor:
+                cursor.execute("ANALYZE")
         return clinic, user
