@@ -188,13 +188,16 @@ def _lsi_interval(force, low, high, other_force, other_low, other_high) -> list[
     return list(interval) if interval else None
 
 
-def patient_criteria(patient: Patient, threshold: float, *, peak: str = "window") -> dict[str, ThresholdStatus] | None:
+def patient_criteria(
+    patient: Patient, threshold: float, *, peak: str = "window", lsi: dict[str, list[dict]] | None = None
+) -> dict[str, ThresholdStatus] | None:
     """Per metric, at the reference load: where the latest LSI stands against ``threshold``, and since when.
 
-    ``peak_force_n`` is the peak ``peak`` names (:data:`PEAK_METRICS`); ``None`` for a patient who
-    is not an ACLR patient with an involved leg.
+    ``peak_force_n`` is the peak ``peak`` names (:data:`PEAK_METRICS`); ``lsi``, where the caller has
+    it, is :func:`patient_lsi` at the reference load. ``None`` for a patient who is not an ACLR
+    patient with an involved leg.
     """
-    series = patient_lsi(patient, peak=peak)
+    series = lsi if lsi is not None else patient_lsi(patient, peak=peak)
     if series is None:
         return None
     return {

@@ -10,6 +10,11 @@ from django.core.cache import cache
 from django.core.paginator import Paginator
 from django.db.models import Count, Max, Q
 from django.shortcuts import get_object_or_404, render
+from django.template.loader import render_to_string
+from django.urls import reverse
+from django.utils.formats import date_format
+from django.utils.html import format_html
+from django.utils.safestring import mark_safe
 
 from estimation import TREND_LOAD_BW, DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
@@ -87,7 +92,8 @@ class ListedPatient:
     done: int
     glance: Glance
     attention: str | None
-    cells: tuple[str, str, str]
+    #: The row as safe HTML, built once with the rest: a template loop over 100 rows cost more than the query.
+    html: str
 
 
 def _listed_patients(user) -> list[ListedPatient]:
@@ -115,6 +121,7 @@ def _patient_rows(user, ids: list[int]) -> list[ListedPatient]:
     rows = []
     for p in patients:
         glance = glances.get(p.pk, Glance())
+        reason = attention(glance, threshold, p.failed)
         rows.append(
             ListedPatient(
                 pk=p.pk,
@@ -128,11 +135,34 @@ def _patient_rows(user, ids: list[int]) -> list[ListedPatient]:
                 failed=p.failed,
                 done=p.done,
                 glance=glance,
-                attention=attention(glance, threshold, p.failed),
-                cells=glance_cells(glance, threshold),
+                attention=reason,
+                html=_row_html(p, reason, glance_cells(glance, threshold)),
             )
         )
     return rows
+
+
+def _row_html(p: Patient, reason: str | None, cells: tuple[str, str, str]) -> str:
+    """One patient's row of the list (every value escaped by ``format_html``)."""
+    since = weeks_since(p.surgery_date)
+    processing = format_html('<span class="status">{} in progress</span>', p.pending) if p.pending else ""
+    if p.failed:
+        failed = '<span class="status failed" title="trials that failed">&#9888; {} failed</span>'
+        processing = format_html("{} " + failed, processing, p.failed)
+    return format_html(
+        '<tr><td><a href="{}">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>'
+        "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+        reverse("page-patient", args=[p.pk]),
+        p.code,
+        format_html('<span class="lsi short">{}</span>', reason) if reason else "",
+        p.get_group_display(),
+        p.involved_leg or "-",
+        "-" if since is None else since,
+        *cells,
+        date_format(p.last_session) if p.last_session else "-",
+        p.done,
+        processing,
+    )
 
 
 #: Rows per page of the patient list (sorted over all patients first).
@@ -272,7 +302,7 @@ def patient_page(patient: Patient, *, load: float, leg: str | None, peak: str | 
     since = weeks_since_surgery(patient, sessions)
     threshold = patient.clinic.symmetry_threshold_pct
     lsi = patient_lsi(patient, load=load, peak=peak)
-    criteria = patient_criteria(patient, threshold, peak=peak)
+    criteria = patient_criteria(patient, threshold, peak=peak, lsi=lsi if load == TREND_LOAD_BW else None)
     reference_changes = changes if load == TREND_LOAD_BW else change_figures([patient.clinic_id])[0]
     peak_change = changes[PEAK_METRICS[peak]]
     return {
@@ -303,9 +333,13 @@ def patient_detail(request, pk: int):
     # Built once per selection and per state of the clinic's data: the figures, criteria and MDC95
     # take a few hundred milliseconds, and twenty colleagues may open the same pages.
     key = f"patient-page:{patient.pk}:{load:g}:{leg}:{peak}:" + inputs_key([patient.clinic_id])
-    shown = cache.get_or_set(key, lambda: patient_page(patient, load=load, leg=leg, peak=peak), timeout=3600)
-    context = {"patient": patient, **shown}
-    return render(request, "sessions/patient_detail.html", context)
+    body = cache.get(key)
+    if body is None:
+        context = {"patient": patient, **patient_page(patient, load=load, leg=leg, peak=peak)}
+        body = render_to_string("sessions/_patient_body.html", context, request=request)
+        cache.set(key, body, timeout=3600)
+    # The body is this project's own template's output, cached: safe as it was when rendered.
+    return render(request, "sessions/patient_detail.html", {"patient": patient, "body": mark_safe(body)})
 
 
 @login_required

@@ -71,11 +71,14 @@ class Command(BaseCommand):
         parser.add_argument("--seconds", type=float, default=30.0)
         parser.add_argument("--workers", type=int, default=3, help="gunicorn sync workers")
         parser.add_argument("--warm-up", type=float, default=5.0, help="seconds run first and not counted")
+        parser.add_argument(
+            "--pool", type=int, default=None, help="patients the clients choose among (default: all of them)"
+        )
 
-    def handle(self, patients, clients, seconds, workers, warm_up, **options):
+    def handle(self, patients, clients, seconds, workers, warm_up, pool, **options):
         call_command("bench_pages", patients=patients, repeat=1, stdout=open(os.devnull, "w"))  # builds the clinic
         clinic = Clinic.objects.get(name=f"Bench clinic {patients}")
-        ids = list(Patient.objects.filter(clinic=clinic).values_list("pk", flat=True))
+        ids = list(Patient.objects.filter(clinic=clinic).order_by("pk").values_list("pk", flat=True))[:pool]
         user = clinic.memberships.get().user
         cookie = _session_cookie(user)
         port = _free_port()
@@ -89,7 +92,7 @@ class Command(BaseCommand):
         finally:
             server.terminate()
             server.wait(timeout=30)
-        self._report(latencies, seconds, clients, workers, patients)
+        self._report(latencies, seconds, clients, workers, len(ids))
 
     def _run(self, port, cookie, ids, clients, warm_up, seconds) -> dict[str, list[float]]:
         latencies: dict[str, list[float]] = {"patient page": [], "progress": [], "patient list": []}
@@ -131,7 +134,9 @@ class Command(BaseCommand):
 
     def _report(self, latencies, seconds, clients, workers, patients) -> None:
         every = [ms for values in latencies.values() for ms in values]
-        self.stdout.write(f"gunicorn {workers} sync workers, {clients} clients, {seconds:g} s, {patients} patients")
+        self.stdout.write(
+            f"gunicorn {workers} sync workers, {clients} clients, {seconds:g} s, among {patients} patients"
+        )
         for kind, values in (*latencies.items(), ("all", every)):
             if not values:
                 continue
