@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime
+from collections import OrderedDict
 from dataclasses import dataclass
 
 from django.contrib.auth.decorators import login_required
@@ -103,8 +104,19 @@ def _listed_patients(user) -> list[ListedPatient]:
     to read; a list request then only filters, sorts and pages them.
     """
     ids = clinic_ids(user)
-    key = f"patient-list:{datetime.date.today()}:" + inputs_key(ids)  # weeks since surgery move with the day
-    return cache.get_or_set(key, lambda: _patient_rows(user, ids), timeout=24 * 3600)
+    key = f"patient-list:{user.pk}:{datetime.date.today()}:" + inputs_key(ids)  # weeks since surgery move daily
+    rows = _LISTS.get(key)
+    if rows is None:
+        rows = _LISTS[key] = _patient_rows(user, ids)
+        while len(_LISTS) > _LISTS_KEPT:
+            _LISTS.popitem(last=False)
+    return rows
+
+
+#: Per process, the latest lists of patients by key (:func:`_listed_patients`), oldest first. Held as
+#: objects, not in Django's cache: unpickling 1,000 rows took 10 ms, half of a list request.
+_LISTS: OrderedDict[str, list] = OrderedDict()
+_LISTS_KEPT = 32
 
 
 def _patient_rows(user, ids: list[int]) -> list[ListedPatient]:
