@@ -99,24 +99,33 @@ def _named_by_trial_json(by_name: dict[str, UploadedFile]) -> dict[str, Uploaded
     return files
 
 
-def _with_written_trial_json(
-    by_name: dict[str, UploadedFile], *, leg: str | None, load: float | None, mass_kg: float | None
-) -> dict[str, UploadedFile]:
+def _sorted_drop(by_name: dict[str, UploadedFile]) -> tuple[str, list[str], dict[str, str]]:
+    """The drop's calibration, videos and tables by name, or an :class:`InputError` naming what does not fit."""
     calibrations = [n for n in by_name if n.lower().endswith(CALIBRATION_ENDINGS)]
     videos = sorted(n for n in by_name if n.lower().endswith(VIDEO_ENDINGS))
     tables = {field: n for n, field in TABLE_NAMES.items() if n in by_name}
-    known = set(calibrations) | set(videos) | set(tables.values())
-    unknown = sorted(set(by_name) - known)
+    unknown = sorted(set(by_name) - set(calibrations) - set(videos) - set(tables.values()))
     if unknown:
         raise InputError(f"not a video, calibration or trial table: {', '.join(unknown)}", field="files")
     if len(calibrations) != 1:
         raise InputError("drop one camera calibration (.conf, .toml or .qca.txt) with the videos", field="files")
+    if len(videos) > 2:
+        raise InputError(f"drop one stereo video or two views, not {len(videos)} videos", field="files")
+    if not videos and "keypoints" not in tables:
+        raise InputError("drop the videos (or keypoints.csv) with the calibration", field="files")
+    return calibrations[0], videos, tables
+
+
+def _with_written_trial_json(
+    by_name: dict[str, UploadedFile], *, leg: str | None, load: float | None, mass_kg: float | None
+) -> dict[str, UploadedFile]:
+    calibration, videos, tables = _sorted_drop(by_name)
     if leg not in ("left", "right"):
         raise InputError("choose the leg tested: the drop has no trial.json to say it", field="leg")
     if load is None:
         raise InputError("choose the load: the drop has no trial.json to say it", field="load")
-    doc: dict = {"format": "aclpress-trial/1", "leg": leg, "load_fraction_bw": load, "calibration": calibrations[0]}
-    files = {"calibration": by_name[calibrations[0]]}
+    doc: dict = {"format": "aclpress-trial/1", "leg": leg, "load_fraction_bw": load, "calibration": calibration}
+    files = {"calibration": by_name[calibration]}
     if mass_kg:
         doc |= {"patient_mass_kg": mass_kg, "weight_mass_kg": round(load * mass_kg, 1)}
     if len(videos) == 1:
@@ -125,12 +134,8 @@ def _with_written_trial_json(
         left, right = _left_right(videos)
         doc["views"] = {"left": left, "right": right}
         files |= {"left_video": by_name[left], "right_video": by_name[right]}
-    elif videos:
-        raise InputError(f"drop one stereo video or two views, not {len(videos)} videos", field="files")
     for field, name in tables.items():
         doc[field], files[field] = name, by_name[name]
-    if not videos and "keypoints" not in tables:
-        raise InputError("drop the videos (or keypoints.csv) with the calibration", field="files")
     files["trial_json"] = SimpleUploadedFile("trial.json", json.dumps(doc).encode(), "application/json")
     return files
 
