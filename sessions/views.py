@@ -43,7 +43,7 @@ def repetition_rows(repetitions: list[dict]) -> list[dict]:
     for rep in repetitions:
         flags = rep.get("flags") or []
         if not rep.get("counted", True):
-            status = "not counted: the push did not rise past the mean"
+            status = "not counted: the sled did not cross its mean on the way down (the machine's rule)"
         elif "incomplete" in flags and best:
             status = f"counted, short range ({100 * rep['range_m'] / best:.0f} % of the set's best)"
         else:

@@ -107,7 +107,7 @@ def test_each_repetition_is_listed_once_with_one_status() -> None:
     assert [r["status"] for r in rows] == [
         "counted",
         "counted, short range (75 % of the set's best)",
-        "not counted: the push did not rise past the mean",
+        "not counted: the sled did not cross its mean on the way down (the machine's rule)",
     ]
     assert rows[1]["notes"] == ["slammed: a fast catch"] and rows[2]["notes"] == []
 
