@@ -37,6 +37,11 @@ class ChangeAgreement:
     tests: int
 
 
+#: RMS log deviation (dimensionless) below which a series does not change: the round-off of a log-mean
+#: of equal values is about 1e-16, and a 1e-12 relative change is no measurement's.
+NO_CHANGE_LOG = 1e-12
+
+
 def change_agreement(
     estimated: Sequence[float],
     true: Sequence[float],
@@ -79,13 +84,14 @@ def change_agreement(
     d_t = np.concatenate([np.log(true[r]) - np.log(true[r]).mean() for r in kept])
     freedom = d_t.size - len(kept) - 1
     spread = float(d_t @ d_t)
-    if freedom < 3 or spread <= 0.0:
+    if freedom < 3 or spread <= NO_CHANGE_LOG**2 * d_t.size:
         return None
     slope = float(d_e @ d_t) / spread
     residual = d_e - slope * d_t
     error = float(np.sqrt(residual @ residual / freedom / spread))
     half = float(stats.t.ppf(0.5 + level / 2, freedom)) * error
-    correlation = float(np.corrcoef(d_e, d_t)[0, 1]) if d_e.any() else 0.0
+    moves = float(d_e @ d_e) > NO_CHANGE_LOG**2 * d_e.size
+    correlation = float(np.corrcoef(d_e, d_t)[0, 1]) if moves else 0.0
     return ChangeAgreement(slope, (slope - half, slope + half), correlation, len(kept), int(d_t.size))
 
 

@@ -50,9 +50,10 @@ from .progress import (
 def patient_list(request):
     # A NUL cannot reach PostgreSQL's text comparison; codes never hold one anyway.
     query, group = request.GET.get("q", "").replace("\x00", "").strip(), request.GET.get("group", "")
+    ids = clinic_ids(request.user)
     rows = [
         row
-        for row in _listed_patients(request.user)
+        for row in _listed_patients(request.user, ids)
         if (not query or query.lower() in row.code.lower()) and (group not in ("aclr", "control") or row.group == group)
     ]
     if request.GET.get("format") == "csv":
@@ -70,9 +71,9 @@ def patient_list(request):
         "page": page,
         "q": query,
         "group": group,
-        "machines": Machine.objects.for_user(request.user),
+        "machines": Machine.objects.filter(clinic__in=ids),  # Machine.objects.for_user, without asking again
         "sort": sort,
-        "threshold": _threshold(request.user),
+        "threshold": _threshold(ids),
     }
     return render(request, "sessions/patient_list.html", context)
 
@@ -97,13 +98,12 @@ class ListedPatient:
     html: str
 
 
-def _listed_patients(user) -> list[ListedPatient]:
+def _listed_patients(user, ids: list[int]) -> list[ListedPatient]:
     """Every patient of the caller's clinics as a :class:`ListedPatient`, rebuilt only when their data changed.
 
     The counts, the glances and the attention reasons of 1,000 patients take tens of milliseconds
     to read; a list request then only filters, sorts and pages them.
     """
-    ids = clinic_ids(user)
     key = f"patient-list:{user.pk}:{datetime.date.today()}:" + inputs_key(ids)  # weeks since surgery move daily
     rows = _LISTS.get(key)
     if rows is None:
@@ -129,7 +129,7 @@ def _patient_rows(user, ids: list[int]) -> list[ListedPatient]:
     patients = list(patients)
     peak = clinic_default_peak(ids)
     glances = patient_glances(patients, peak_column=MDC_COLUMNS[PEAK_METRICS[peak]][0])
-    threshold = _threshold(user)
+    threshold = _threshold(ids)
     rows = []
     for p in patients:
         glance = glances.get(p.pk, Glance())
@@ -191,9 +191,8 @@ _SORTS = {
 }
 
 
-def _threshold(user) -> float:
-    """The return-to-sport threshold of the caller's (first) clinic."""
-    ids = clinic_ids(user)
+def _threshold(ids: list[int]) -> float:
+    """The return-to-sport threshold of the first of these clinics (the caller's)."""
     return Clinic.objects.filter(pk__in=ids).values_list("symmetry_threshold_pct", flat=True).first() or 90.0
 
 

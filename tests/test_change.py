@@ -53,3 +53,15 @@ def test_it_leaves_out_series_too_short_to_have_a_change() -> None:
 def test_it_refuses_pairs_that_do_not_agree_in_length() -> None:
     with pytest.raises(ValueError, match="must agree"):
         change_agreement([1.0, 2.0], [1.0], ["a", "a"])
+
+
+def test_a_constant_truth_is_no_change_not_a_round_off_correlation() -> None:
+    """Regression: equal weekly values left log deviations of 1e-16, read as a change (numpy warned on 0 / 0)."""
+    weeks = 12
+    series = ["left"] * weeks + ["right"] * weeks
+    flat = [900.0] * weeks + [950.0] * weeks
+    with np.errstate(all="raise"):
+        assert change_agreement(flat, flat, series) is None
+        true, keys = _series()
+        agreement = change_agreement(np.full_like(true, 1000.0), true, keys)  # an estimate that never moves
+    assert agreement.slope == pytest.approx(0.0, abs=1e-12) and agreement.correlation == 0.0

@@ -132,6 +132,27 @@ def test_progress_takes_the_same_few_queries_for_any_number_of_weeks(
         assert len(owner.get(f"/api/v1/patients/{patient.pk}/progress/").json()["weeks"]) == weeks
 
 
+@pytest.mark.parametrize("weeks", [3, 12])
+def test_the_patient_page_and_list_take_the_same_queries_for_any_number_of_weeks(
+    clinic_world, client, django_assert_max_num_queries, django_assert_num_queries, weeks: int
+) -> None:
+    patient = clinic_world["patient_a"]
+    for week in range(1, weeks + 1):
+        _trial(patient, week, "left", 0.5, (10, 10), (900.0, 900.0))
+        _trial(patient, week, "right", 0.5, (12, 12), (950.0, 950.0))
+    client.force_login(clinic_world["owner"])
+    with django_assert_max_num_queries(30):  # cold: the figures' inputs, a fixed number of narrow queries
+        client.get(f"/patients/{patient.pk}/")
+    # Warm: the login's session and user, the caller's clinics, the patient, the audit row and the cache
+    # key (trials', sessions' and patients' count and latest change).
+    with django_assert_num_queries(8):
+        assert client.get(f"/patients/{patient.pk}/").status_code == 200
+    client.get("/")
+    # Warm list: session, user, the caller's clinics, the cache key (3), the threshold, the machines.
+    with django_assert_num_queries(8):
+        assert client.get("/").status_code == 200
+
+
 @pytest.mark.parametrize("patients", [1, 6])
 def test_the_summary_takes_the_same_few_queries_for_any_clinic_size(
     clinic_world, django_assert_num_queries, patients: int
