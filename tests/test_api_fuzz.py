@@ -51,7 +51,10 @@ def admin() -> object:
 def test_the_api_never_answers_5xx_and_matches_its_schema(case, admin) -> None:
     # A token per case: the fuzzer's own DELETE /auth/token/ revokes the one it is sent with.
     token, _ = Token.objects.get_or_create(user=admin)
-    case.call_and_validate(headers={"Authorization": f"Token {token.key}"}, excluded_checks=[positive_data_acceptance])
+    # identity: the WSGI transport hands back the body as the server sent it, without undoing a gzip
+    # Content-Encoding as an HTTP client does (tests/test_pages.py checks the compression itself).
+    headers = {"Authorization": f"Token {token.key}", "Accept-Encoding": "identity"}
+    case.call_and_validate(headers=headers, excluded_checks=[positive_data_acceptance])
 
 
 def _operations_with_a_body(client) -> list[tuple[str, str, list[str]]]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import shutil
 
@@ -311,6 +312,16 @@ def test_the_hip_cloud_is_framed_to_the_data_not_to_a_far_outlier() -> None:
         assert low <= cloud[:, column].min() and cloud[:, column].max() <= high  # the whole cloud is in frame
         assert high - low < 1.0  # and framed to it: the cloud spans 0.3 m at most
     assert "1 far outliers" in figure.layout["title"]["text"]
+
+
+def test_pages_and_api_answers_are_gzipped_for_a_client_that_asks(clinic_world, done_trial) -> None:
+    owner = _client(clinic_world["owner"])
+    patient = clinic_world["patient_a"]
+    for path in (f"/patients/{patient.pk}/", f"/api/v1/patients/{patient.pk}/progress/"):
+        plain = owner.get(path)
+        packed = owner.get(path, headers={"accept-encoding": "gzip"})
+        assert packed["Content-Encoding"] == "gzip" and "Accept-Encoding" in packed["Vary"], path
+        assert gzip.decompress(packed.content)[:200] == plain.content[:200], path  # the same answer, compressed
 
 
 def test_a_figure_with_a_gap_in_its_cloud_is_json_with_nulls() -> None:
