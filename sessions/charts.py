@@ -48,34 +48,52 @@ def _interval_bars(marker: dict, intervals: list, values: list) -> None:
 RAW_BLOCKS = {"reps_normalized": "reps", "peak_force_normalized": "peak_force_n"}
 
 
-def _detectable_change_band(figure: Figure, weeks: list[dict], key: str, mdc95: float, x_of: dict) -> None:
-    """Shade first week's estimate +- MDC95 (a change inside is noise) and ring the weeks beyond it.
+def mdc_text(mdc95: float, raw_key: str) -> str:
+    """An MDC95 in its metric's plain unit: ``1,073 N`` for a peak force, ``2.9 repetitions``."""
+    return newtons(mdc95) if raw_key == "peak_force_n" else f"{mdc95:.1f} repetitions"
+
+
+def normalised_band(weeks: list[dict], key: str, mdc95: float) -> tuple[float, float, list[dict]] | None:
+    """The first week's normalised estimate and the MDC95's half-width on the normalised scale.
 
     The MDC95 is in the metric's own unit; the chart's scale is the patient's best week, so the
-    band's half-width is MDC95 over that best (raw / normalised of any week).
+    half-width is MDC95 over that best (raw / normalised of any week). Also returns the weeks with an
+    estimate, first week first; ``None`` when there is none.
     """
     raw_key = RAW_BLOCKS[key]
     known = [w for w in weeks if w[raw_key]["estimated"] is not None and w[key]["estimated"]]
     if not known:
-        return
+        return None
     best = known[0][raw_key]["estimated"] / known[0][key]["estimated"]
-    first = known[0]
-    centre, half = first[key]["estimated"], mdc95 / best
-    size = newtons(mdc95) if raw_key == "peak_force_n" else f"{mdc95:.1f} repetitions"
-    figure.add_hrect(
-        centre - half, centre + half, colour=COLOURS["estimated"], text=f"first week ± MDC95 ({size}): noise"
-    )
-    beyond = [w for w in known[1:] if abs(w[raw_key]["estimated"] - first[raw_key]["estimated"]) > mdc95]
+    return known[0][key]["estimated"], mdc95 / best, known
+
+
+def _ring(figure: Figure, x: list, y: list) -> None:
+    """Ring the points whose change from the first week is beyond the MDC95."""
     figure.add_trace(
         trace(
             "scatter",
-            x=[x_of[w["week"]] for w in beyond],
-            y=[w[key]["estimated"] for w in beyond],
+            x=x,
+            y=y,
             mode="markers",
             name="change beyond the MDC95",
             marker={"symbol": "circle-open", "size": 17, "color": "#0b6e99", "line": {"width": 2}},
         )
     )
+
+
+def _detectable_change_band(figure: Figure, weeks: list[dict], key: str, mdc95: float, x_of: dict) -> None:
+    """Shade first week's estimate +- MDC95 (a change inside is noise) and ring the weeks beyond it."""
+    band = normalised_band(weeks, key, mdc95)
+    if band is None:
+        return
+    centre, half, known = band
+    raw_key = RAW_BLOCKS[key]
+    text = f"first week ± MDC95 ({mdc_text(mdc95, raw_key)}): noise"
+    figure.add_hrect(centre - half, centre + half, colour=COLOURS["estimated"], text=text)
+    first = known[0][raw_key]["estimated"]
+    beyond = [w for w in known[1:] if abs(w[raw_key]["estimated"] - first) > mdc95]
+    _ring(figure, [x_of[w["week"]] for w in beyond], [w[key]["estimated"] for w in beyond])
 
 
 def progress_figure(
@@ -94,7 +112,7 @@ def progress_figure(
     ``since_surgery`` (programme week: weeks since surgery) the x axis is in weeks since surgery.
     """
     figure = Figure()
-    x, x_title = _weeks_axis([w["week"] for w in weeks], since_surgery)
+    x, x_title = weeks_axis([w["week"] for w in weeks], since_surgery)
     x_of = dict(zip((w["week"] for w in weeks), x, strict=True))
     for side in ("estimated", "measured"):
         y = [w[key][side] for w in weeks]
@@ -120,7 +138,7 @@ def progress_figure(
     return _layout(figure, title, "fraction of the patient's best", x_title)
 
 
-def _weeks_axis(weeks: list[int], since_surgery: dict[int, int] | None) -> tuple[list[int], str]:
+def weeks_axis(weeks: list[int], since_surgery: dict[int, int] | None) -> tuple[list[int], str]:
     """The x values and axis title: weeks since surgery where every charted week's session knows it."""
     if since_surgery and weeks and all(w in since_surgery for w in weeks):
         return [since_surgery[w] for w in weeks], "weeks since surgery"
@@ -144,7 +162,7 @@ def _threshold_line(figure: Figure, x: list[int], threshold: float) -> None:
 def symmetry_figure(weeks: list[dict], threshold: float, *, since_surgery: dict[int, int] | None = None) -> Figure:
     """The paper's percent symmetry of repetitions (eq. 4, min / max of the legs), estimated and measured."""
     figure = Figure()
-    x, x_title = _weeks_axis([w["week"] for w in weeks], since_surgery)
+    x, x_title = weeks_axis([w["week"] for w in weeks], since_surgery)
     for side in ("estimated", "measured"):
         figure.add_trace(
             trace(
@@ -176,7 +194,7 @@ def lsi_figure(
     (:func:`estimation.lsi_mdc95`) is shaded as noise and the weeks beyond it are ringed.
     """
     figure = Figure()
-    x, x_title = _weeks_axis([r["week"] for r in rows], since_surgery)
+    x, x_title = weeks_axis([r["week"] for r in rows], since_surgery)
     y = [r["lsi_pct"] for r in rows]
     marker = trace(
         "scatter",
@@ -194,42 +212,16 @@ def lsi_figure(
         text = f"first week ± MDC95 ({half:.0f} points): noise"
         figure.add_hrect(y[0] - half, y[0] + half, colour=COLOURS["estimated"], text=text)
         beyond = [(xv, yv) for xv, yv in zip(x[1:], y[1:], strict=True) if abs(yv - y[0]) > half]
-        figure.add_trace(
-            trace(
-                "scatter",
-                x=[b[0] for b in beyond],
-                y=[b[1] for b in beyond],
-                mode="markers",
-                name="change beyond the MDC95",
-                marker={"symbol": "circle-open", "size": 17, "color": "#0b6e99", "line": {"width": 2}},
-            )
-        )
+        _ring(figure, [b[0] for b in beyond], [b[1] for b in beyond])
     return _layout(figure, title, "involved / uninvolved x 100 (%)", x_title)
 
 
 def series_figure(block: dict, estimated: str, measured: str, title: str, unit: str) -> Figure:
     figure = Figure()
-    figure.add_trace(
-        trace(
-            "scatter",
-            x=block["time_s"],
-            y=block[estimated],
-            mode="lines",
-            name="estimated",
-            line={"color": COLOURS["estimated"]},
-        )
-    )
-    if block.get(measured):
-        figure.add_trace(
-            trace(
-                "scatter",
-                x=block["time_s"],
-                y=block[measured],
-                mode="lines",
-                name="measured",
-                line={"color": COLOURS["measured"]},
-            )
-        )
+    for side, field in (("estimated", estimated), ("measured", measured)):
+        if side == "estimated" or block.get(field):  # the measured series only where a sensor gave one
+            line = {"color": COLOURS[side]}
+            figure.add_trace(trace("scatter", x=block["time_s"], y=block[field], mode="lines", name=side, line=line))
     return _layout(figure, title, unit, "time (s)")
 
 

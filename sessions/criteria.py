@@ -46,6 +46,11 @@ def change_figures(
     return cache.get_or_set(key, lambda: _change_figures(clinic_ids, load), timeout=24 * 3600)
 
 
+def relative_mdc(change: DetectableChange | None) -> float | None:
+    """The MDC95 as a share of its metric's value, where there is an MDC95."""
+    return change.relative_mdc95 if change else None
+
+
 def detectable_changes(clinic_ids: list[int], *, load: float = TREND_LOAD_BW) -> dict[str, DetectableChange | None]:
     """MDC95 per metric at ``load`` from the clinics' stable legs, estimate and plate.
 

@@ -20,7 +20,7 @@ from django.utils.safestring import mark_safe
 from estimation import TREND_LOAD_BW, DetectableChange, trend_text
 from patients.models import AuditEvent, Clinic, Machine, Patient, clinic_ids
 
-from .charts import cohort_figure, lsi_figure, newtons, progress_figure, symmetry_figure, to_json
+from .charts import cohort_figure, lsi_figure, mdc_text, newtons, progress_figure, symmetry_figure, to_json
 from .criteria import (
     MDC_COLUMNS,
     PEAK_METRICS,
@@ -29,6 +29,7 @@ from .criteria import (
     default_peak,
     patient_criteria,
     patient_lsi,
+    relative_mdc,
 )
 from .exports import csv_response
 from .glance import Glance, attention, glance_cells, patient_glances, weeks_since
@@ -219,9 +220,9 @@ def _criteria_rows(criteria: dict | None, changes: dict, peak: str, dates: dict)
     if not criteria:
         return []
     rows = []
-    for metric, label, unit, change in (
-        ("reps", "Repetitions", "repetitions", changes["reps"]),
-        ("peak_force_n", PEAK_LABELS[peak], "N", changes[PEAK_METRICS[peak]]),
+    for metric, label, change in (
+        ("reps", "Repetitions", changes["reps"]),
+        ("peak_force_n", PEAK_LABELS[peak], changes[PEAK_METRICS[peak]]),
     ):
         status = criteria[metric]
         rows.append(
@@ -229,11 +230,7 @@ def _criteria_rows(criteria: dict | None, changes: dict, peak: str, dates: dict)
                 "label": label,
                 "status": status,
                 "latest_date": dates.get(status.latest_week),
-                "mdc": newtons(change.mdc95)
-                if change and unit == "N"
-                else f"{change.mdc95:.1f} {unit}"
-                if change
-                else None,
+                "mdc": mdc_text(change.mdc95, metric) if change else None,
                 "legs": change.subjects if change else None,
             }
         )
@@ -259,10 +256,6 @@ def _mdc(change: DetectableChange | None) -> float | None:
     return change.mdc95 if change else None
 
 
-def _share(change: DetectableChange | None) -> float | None:
-    return change.relative_mdc95 if change else None
-
-
 def _charts(progress: dict, lsi: dict | None, changes: dict, peak: str, threshold: float, since: dict) -> dict:
     weeks, trend, peak_change = progress["weeks"], progress["trend"], changes[PEAK_METRICS[peak]]
     charts = {
@@ -280,13 +273,13 @@ def _charts(progress: dict, lsi: dict | None, changes: dict, peak: str, threshol
     }
     if lsi is not None:
         charts["chart-lsi-reps"] = lsi_figure(
-            lsi["reps"], threshold, "LSI, repetitions", mdc95_share=_share(changes["reps"]), since_surgery=since
+            lsi["reps"], threshold, "LSI, repetitions", mdc95_share=relative_mdc(changes["reps"]), since_surgery=since
         )
         charts["chart-lsi-force"] = lsi_figure(
             lsi["peak_force_n"],
             threshold,
             f"LSI, {PEAK_SHORT[peak].lower()}",
-            mdc95_share=_share(peak_change),
+            mdc95_share=relative_mdc(peak_change),
             since_surgery=since,
         )
     charts["chart-symmetry"] = symmetry_figure(weeks, threshold, since_surgery=since)

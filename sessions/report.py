@@ -22,8 +22,8 @@ from reportlab.platypus import Paragraph, SimpleDocTemplate, Spacer, Table, Tabl
 from estimation import lsi_mdc95, trend_text
 from patients.models import Patient
 
-from .charts import RAW_BLOCKS, newtons
-from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria, patient_lsi
+from .charts import RAW_BLOCKS, mdc_text, normalised_band, weeks_axis
+from .criteria import PEAK_METRICS, change_figures, default_peak, patient_criteria, patient_lsi, relative_mdc
 from .glance import weeks_since
 from .progress import DEFAULT_LOAD, PEAK_LABELS, PEAK_SHORT, patient_progress, weeks_since_surgery
 from .report_charts import ESTIMATED, MEASURED, THRESHOLD, Band, Series, chart
@@ -61,16 +61,10 @@ def _number(value, digits: int = 0) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
-def _x_axis(weeks: list[int], since: dict[int, int]) -> tuple[dict[int, int], str]:
-    """Programme week to the chart's x, and its title: weeks since surgery where every week's session knows it."""
-    if since and all(w in since for w in weeks):
-        return {w: since[w] for w in weeks}, "weeks since surgery"
-    return {w: w for w in weeks}, "programme week"
-
-
 def _progress_chart(weeks: list[dict], trend: dict, key: str, title: str, mdc95: float | None, since: dict) -> Drawing:
     """Estimated and measured normalised values with their trend lines, the MDC95 band and the intervals."""
-    x_of, x_title = _x_axis([w["week"] for w in weeks], since)
+    x, x_title = weeks_axis([w["week"] for w in weeks], since)
+    x_of = dict(zip((w["week"] for w in weeks), x, strict=True))
     series = []
     for side, colour, name in (
         ("estimated", ESTIMATED, "estimated (camera)"),
@@ -103,21 +97,19 @@ def _progress_chart(weeks: list[dict], trend: dict, key: str, title: str, mdc95:
 
 
 def _normalised_band(weeks: list[dict], key: str, mdc95: float | None) -> Band | None:
-    """The first week's estimate +- the MDC95 on the normalised scale (the MDC95 over the patient's best)."""
-    raw = RAW_BLOCKS[key]
-    known = [w for w in weeks if w[raw]["estimated"] is not None and w[key]["estimated"]]
-    if mdc95 is None or not known:
+    """The first week's estimate +- the MDC95 on the normalised scale (:func:`sessions.charts.normalised_band`)."""
+    band = normalised_band(weeks, key, mdc95) if mdc95 is not None else None
+    if band is None:
         return None
-    half = mdc95 / (known[0][raw]["estimated"] / known[0][key]["estimated"])
-    centre = known[0][key]["estimated"]
-    unit = newtons(mdc95) if raw == "peak_force_n" else f"{mdc95:.1f} repetitions"
-    return Band(centre - half, centre + half, f"first week ± MDC95 ({unit}): a change inside is noise")
+    centre, half, _ = band
+    text = f"first week ± MDC95 ({mdc_text(mdc95, RAW_BLOCKS[key])}): a change inside is noise"
+    return Band(centre - half, centre + half, text)
 
 
 def _lsi_chart(rows: list[dict], threshold: float, title: str, share: float | None, since: dict) -> Drawing:
     """The LSI per week with its interval, the clinic's threshold and the first week's MDC95 band."""
-    x_of, x_title = _x_axis([r["week"] for r in rows], since)
-    points = [(x_of[r["week"]], r["lsi_pct"]) for r in rows]
+    x, x_title = weeks_axis([r["week"] for r in rows], since)
+    points = list(zip(x, (r["lsi_pct"] for r in rows), strict=True))
     series = [
         Series(
             "LSI, estimated",
@@ -193,12 +185,9 @@ def _criteria_lines(
     lines = []
     for metric, label in (("reps", "Repetitions"), ("peak_force_n", PEAK_LABELS[peak])):
         change = changes[PEAK_METRICS[peak] if metric == "peak_force_n" else metric]
-        size = (
-            (newtons(change.mdc95) if metric == "peak_force_n" else f"{change.mdc95:.1f} repetitions")
-            if change
-            else None
+        mdc = (
+            f"MDC95 {mdc_text(change.mdc95, metric)} ({change.subjects} legs)" if change else "MDC95 not yet available"
         )
-        mdc = f"MDC95 {size} ({change.subjects} legs)" if change else "MDC95 not yet available"
         if criteria is None:
             lines.append(f"{label}: {mdc}.")
             continue
@@ -239,16 +228,16 @@ def progress_report(patient: Patient) -> bytes:
     story = [Paragraph(escape(f"Leg-press progress report: patient {patient.code}"), styles["Title"])]
     story += [Paragraph(escape(line), body) for line in facts]
     story += [Spacer(1, 4 * mm), Paragraph("Return-to-sport criteria", styles["Heading2"])]
-    criteria = patient_criteria(patient, threshold, peak=peak)
+    lsi = patient_lsi(patient, load=DEFAULT_LOAD, peak=peak)  # the reference load: the criteria's too
+    criteria = patient_criteria(patient, threshold, peak=peak, lsi=lsi)
     story += [Paragraph(escape(line), body) for line in _criteria_lines(criteria, changes, threshold, dates, peak)]
     story += [Paragraph(HOW["criteria"], small)]
-    lsi = patient_lsi(patient, load=DEFAULT_LOAD, peak=peak)
     if lsi is not None:
         metric = PEAK_METRICS[peak]
-        story.append(_lsi_chart(lsi["reps"], threshold, "LSI, repetitions", _share(changes["reps"]), since))
+        story.append(_lsi_chart(lsi["reps"], threshold, "LSI, repetitions", relative_mdc(changes["reps"]), since))
         story.append(
             _lsi_chart(
-                lsi["peak_force_n"], threshold, f"LSI, {PEAK_SHORT[peak].lower()}", _share(changes[metric]), since
+                lsi["peak_force_n"], threshold, f"LSI, {PEAK_SHORT[peak].lower()}", relative_mdc(changes[metric]), since
             )
         )
     story.append(Paragraph("Progress", styles["Heading2"]))
@@ -267,7 +256,3 @@ def progress_report(patient: Patient) -> bytes:
     )
     document.build(story)
     return out.getvalue()
-
-
-def _share(change) -> float | None:
-    return change.relative_mdc95 if change else None
