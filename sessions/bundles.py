@@ -66,7 +66,8 @@ def _copy(source: Iterable[bytes], target: Path, limit: int, label: str) -> None
             out.write(chunk)
 
 
-def _named(doc: dict, path: tuple[str, ...]) -> str | None:
+def named_file(doc: dict, path: tuple[str, ...]) -> str | None:
+    """The file name trial.json gives at ``path`` (``("views", "left")``), or ``None``."""
     value = doc
     for key in path:
         value = value.get(key) if isinstance(value, dict) else None
@@ -107,7 +108,7 @@ def unpack_upload(
             continue
         if field not in SINGLE_FILES:
             raise InputError("is not a trial file field", field=field)
-        name = _named(doc, SINGLE_FILES[field])
+        name = named_file(doc, SINGLE_FILES[field])
         if name is None:
             raise InputError(
                 f"a {field} file was sent but trial.json names none",

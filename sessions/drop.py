@@ -15,10 +15,10 @@ from pathlib import PurePath
 
 from django.core.files.uploadedfile import SimpleUploadedFile, UploadedFile
 
-from estimation import InputError
+from estimation import InputError, load_json
 from patients.models import Patient
 
-from .bundles import SINGLE_FILES
+from .bundles import SINGLE_FILES, named_file
 from .models import LAST_WEEK, Session
 
 #: File endings the drop reads as a camera calibration and as a video.
@@ -79,19 +79,15 @@ def classify_drop(
 def _named_by_trial_json(by_name: dict[str, UploadedFile]) -> dict[str, UploadedFile]:
     document = by_name["trial.json"]
     try:
-        doc = json.loads(document.read())
-    except (ValueError, RecursionError):
-        raise InputError("is not valid JSON", file="trial.json") from None
+        doc = load_json(document.read(), file="trial.json")  # the bundle's own reader, its errors
     finally:
         document.seek(0)
     files = {"trial_json": document}
     if not isinstance(doc, dict):
         raise InputError("must be a JSON object", file="trial.json")
     for field, path in SINGLE_FILES.items():
-        value = doc
-        for key in path:
-            value = value.get(key) if isinstance(value, dict) else None
-        if isinstance(value, str) and PurePath(value).name in by_name:
+        value = named_file(doc, path)
+        if value is not None and PurePath(value).name in by_name:
             files[field] = by_name[PurePath(value).name]
     unused = sorted(set(by_name) - {_name(f) for f in files.values()})
     if unused:

@@ -134,46 +134,43 @@ def _patient_rows(user, ids: list[int]) -> list[ListedPatient]:
     rows = []
     for p in patients:
         glance = glances.get(p.pk, Glance())
-        reason = attention(glance, threshold, p.failed)
-        rows.append(
-            ListedPatient(
-                pk=p.pk,
-                code=p.code,
-                group=p.group,
-                group_display=p.get_group_display(),
-                involved_leg=p.involved_leg,
-                weeks_since_surgery=weeks_since(p.surgery_date),
-                last_session=p.last_session,
-                pending=p.pending,
-                failed=p.failed,
-                done=p.done,
-                glance=glance,
-                attention=reason,
-                html=_row_html(p, reason, glance_cells(glance, threshold)),
-            )
-        )
+        facts = {
+            "pk": p.pk,
+            "code": p.code,
+            "group": p.group,
+            "group_display": p.get_group_display(),
+            "involved_leg": p.involved_leg,
+            "weeks_since_surgery": weeks_since(p.surgery_date),
+            "last_session": p.last_session,
+            "pending": p.pending,
+            "failed": p.failed,
+            "done": p.done,
+            "glance": glance,
+            "attention": attention(glance, threshold, p.failed),
+        }
+        rows.append(ListedPatient(**facts, html=_row_html(facts, glance_cells(glance, threshold))))
     return rows
 
 
-def _row_html(p: Patient, reason: str | None, cells: tuple[str, str, str]) -> str:
-    """One patient's row of the list (every value escaped by ``format_html``)."""
-    since = weeks_since(p.surgery_date)
-    processing = format_html('<span class="status">{} in progress</span>', p.pending) if p.pending else ""
-    if p.failed:
+def _row_html(row: dict, cells: tuple[str, str, str]) -> str:
+    """One patient's row of the list from its :class:`ListedPatient` fields (every value escaped)."""
+    processing = format_html('<span class="status">{} in progress</span>', row["pending"]) if row["pending"] else ""
+    if row["failed"]:
         failed = '<span class="status failed" title="trials that failed">&#9888; {} failed</span>'
-        processing = format_html("{} " + failed, processing, p.failed)
+        processing = format_html("{} " + failed, processing, row["failed"])
+    reason, since = row["attention"], row["weeks_since_surgery"]
     return format_html(
         '<tr><td><a href="{}">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>'
         "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-        reverse("page-patient", args=[p.pk]),
-        p.code,
+        reverse("page-patient", args=[row["pk"]]),
+        row["code"],
         format_html('<span class="lsi short">{}</span>', reason) if reason else "",
-        p.get_group_display(),
-        p.involved_leg or "-",
+        row["group_display"],
+        row["involved_leg"] or "-",
         "-" if since is None else since,
         *cells,
-        date_format(p.last_session) if p.last_session else "-",
-        p.done,
+        date_format(row["last_session"]) if row["last_session"] else "-",
+        row["done"],
         processing,
     )
 

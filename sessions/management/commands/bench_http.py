@@ -23,10 +23,11 @@ from pathlib import Path
 from django.conf import settings
 from django.contrib.auth import BACKEND_SESSION_KEY, HASH_SESSION_KEY, SESSION_KEY
 from django.contrib.sessions.backends.db import SessionStore
-from django.core.management import call_command
 from django.core.management.base import BaseCommand, CommandError
 
-from patients.models import Clinic, Patient
+from patients.models import Patient
+
+from .bench_pages import bench_clinic
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -76,10 +77,8 @@ class Command(BaseCommand):
         )
 
     def handle(self, patients, clients, seconds, workers, warm_up, pool, **options):
-        call_command("bench_pages", patients=patients, repeat=1, stdout=open(os.devnull, "w"))  # builds the clinic
-        clinic = Clinic.objects.get(name=f"Bench clinic {patients}")
+        clinic, user = bench_clinic(patients)
         ids = list(Patient.objects.filter(clinic=clinic).order_by("pk").values_list("pk", flat=True))[:pool]
-        user = clinic.memberships.get().user
         cookie = _session_cookie(user)
         port = _free_port()
         # Production settings but plain HTTP on the loopback, and this process's key (the session is signed with it).
